@@ -1,0 +1,29 @@
+# Two commands on a fresh machine:  `make repro` (the main job)  and  `make test` (the test suite).
+# TORCH_SPEC picks the torch build: the default is the CPU build; a CUDA user passes their own, e.g.
+#   make repro TORCH_SPEC="torch==2.13.0 --index-url <your CUDA wheel index>"
+TORCH_SPEC ?= torch==2.13.0
+PYTHON ?= python3
+VENV := .venv
+BIN := $(abspath $(VENV)/bin)
+export PATH := $(BIN):$(PATH)
+
+.PHONY: setup repro test bench
+
+# Creates .venv and (re)installs only when requirements.txt or TORCH_SPEC changed.
+setup:
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	@want="$(TORCH_SPEC) $$(sha256sum requirements.txt | cut -d' ' -f1)"; \
+	if [ "$$(cat $(VENV)/.installed 2>/dev/null)" != "$$want" ]; then \
+	  $(BIN)/pip install -q $(TORCH_SPEC) && $(BIN)/pip install -q -r requirements.txt && \
+	  echo "$$want" > $(VENV)/.installed; \
+	fi
+
+repro: setup
+	@start=$$(date +%s); dvc repro && \
+	echo "Done in $$(( $$(date +%s) - start )) s. Tables: reports/tables/ (all four in reports/README.md); figures: reports/figures/"
+
+test: setup
+	python -m pytest -q tests
+
+bench: setup
+	python -m bench

@@ -1,0 +1,107 @@
+# bss parameters: the embedded default (synthetic stand-ins, small networks, 2 CPU cores, ~30 min).
+# Every stage declares in dvc.yaml exactly the keys below that it reads. profiles/paper.yaml holds the
+# paper-scale profile for a GPU user with the real datasets; profiles/tiny.yaml the tests' profile.
+
+seed: 0            # global seed: network initialisation, data order, augmentation
+device: auto       # auto = CUDA when present, else CPU
+
+datasets:
+  # source: synthetic (a rendered stand-in world of the same name) or a real adapter:
+  #   kitti_raw | cityscapes | scannet | sunrgbd, reading `root` (see README, "Real datasets").
+  # splits: number of items per split (labeled frames, 3-frame snippets, test frames, odometry frames).
+  cs:              # Cityscapes stand-in: city streets, 11 classes, busy with cars and pedestrians
+    source: synthetic
+    root: null
+    height: 64
+    width: 128
+    seed: 11
+    splits: {train: 320, snippets: 320, test: 64}
+    options: {}
+  k:               # KITTI stand-in: rural roads, same 11 classes, another look (Cityscapes -> KITTI gap)
+    source: synthetic
+    root: null
+    height: 64
+    width: 192
+    seed: 12
+    splits: {snippets: 320, test: 64, odom_09: 96, odom_10: 96}
+    options: {}
+  sn:              # ScanNet stand-in: indoor rooms, 20 classes, hand-held camera
+    source: synthetic
+    root: null
+    height: 64
+    width: 128
+    seed: 13
+    splits: {train: 320, snippets: 320, test: 64}
+    options: {}
+  sun:             # SUN RGB-D stand-in: indoor rooms in another style, 37 classes (19 shared with sn)
+    source: synthetic
+    root: null
+    height: 64
+    width: 128
+    seed: 14
+    splits: {train: 320, test: 64}
+    options: {}
+
+models:            # width multipliers: 1.0 is the published architecture (README lists parameter counts)
+  # init: path of a local torchvision-format ResNet-50 state dict (.pth) to start the encoder from, or null
+  # (the default trains from scratch; nothing is ever downloaded).
+  dispnet: {width: 0.25, init: null}
+  posenet: {width: 0.25}
+  adapnet: {width: 0.125, dropout: 0.5, init: null}
+
+supervise:         # stage 1: depth (L1 on inverse depth) + segmentation (cross-entropy), labeled frames
+  steps: 600
+  batch_size: 8
+  lr: 0.001
+  scale_max: 1.15  # random scale-and-crop augmentation: zoom in [1, scale_max], crop back
+  checkpoint_every: 200
+  log_every: 10
+  workers: 1
+
+bootstrap:         # stage 2 (and the self-supervised-only ablation, same hyper-parameters)
+  steps: 400
+  batch_size: 4
+  lr: 0.0002
+  scale_max: 1.15
+  checkpoint_every: 200
+  log_every: 10
+  workers: 1
+
+# Loss weights (paper §III-D), named after the losses. These are the defaults every experiment inherits;
+# experiments.<exp>.weights holds only what that experiment changes. All losses are means over pixels.
+weights:
+  photometric: 1.0
+  ssim: 0.15
+  semantic_consistency: 0.8
+  smoothness: 0.025
+  outlier: 0.08
+  depth_prior: 0.08
+  semantic_prior: 1.5
+
+experiments:       # supervised data -> self-supervised data, tested on `test`
+  sn2sn:
+    supervised: sn
+    selfsup: sn
+    test: sn
+    weights: {}
+  sun2sn:
+    supervised: sun
+    selfsup: sn
+    test: sn
+    weights: {smoothness: 0.01, outlier: 0.07, depth_prior: 0.03}
+  cs2cs:
+    supervised: cs
+    selfsup: cs
+    test: cs
+    weights: {smoothness: 0.07}
+  cs2k:
+    supervised: cs
+    selfsup: k
+    test: k
+    weights: {smoothness: 0.01, outlier: 0.07, depth_prior: 0.03}
+
+evaluate:
+  outdoor_depth: {min: 0.001, max: 80.0}   # Eigen protocol caps (KITTI, Cityscapes)
+  indoor_depth: {min: 0.001, max: 10.0}    # ScanNet: sensor range up to 10 m
+  ate_snippet: 5                           # SfMLearner's 5-frame snippets for ATE
+  figure_samples: 4                        # rows of the qualitative figures

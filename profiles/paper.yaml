@@ -1,0 +1,85 @@
+# bss parameters, paper profile: the real datasets at the paper's resolutions (768x384 ScanNet/Cityscapes,
+# 416x128 KITTI), full network widths, and vid2depth's schedule (lr 2e-4, batch 4), for a GPU user.
+# Use it with:  cp profiles/paper.yaml params.yaml && dvc repro   (see README, "Real datasets").
+# The paper does not state its iteration counts; the step counts below are this project's choice.
+
+seed: 0
+device: auto
+
+datasets:
+  cs:
+    source: cityscapes
+    root: data/raw/cityscapes
+    height: 384
+    width: 768
+    seed: 11
+    splits: {train: 2975, snippets: 2975, test: 500}
+    options: {}
+  k:
+    source: kitti_raw
+    root: data/raw/kitti_raw
+    height: 128
+    width: 416
+    seed: 12
+    splits: {snippets: 40000, test: 200, test_depth: 697, odom_09: 1591, odom_10: 1201}
+    options: {}
+  sn:
+    source: scannet
+    root: data/raw/scannet
+    height: 384
+    width: 768
+    seed: 13
+    splits: {train: 19466, snippets: 20000, test: 5436}
+    options: {}
+  sun:
+    source: sunrgbd
+    root: data/raw/sunrgbd
+    height: 384
+    width: 768
+    seed: 14
+    splits: {train: 5285, test: 5050}
+    options: {}
+
+models:
+  dispnet: {width: 1.0, init: null}
+  posenet: {width: 1.0}
+  adapnet: {width: 1.0, dropout: 0.5, init: null}   # set init to a local ResNet-50 .pth (ImageNet) as the paper
+
+supervise:
+  steps: 150000
+  batch_size: 8
+  lr: 0.0001
+  scale_max: 1.15
+  checkpoint_every: 5000
+  log_every: 50
+  workers: 8
+
+bootstrap:
+  steps: 100000
+  batch_size: 4
+  lr: 0.0002
+  scale_max: 1.15
+  checkpoint_every: 5000
+  log_every: 50
+  workers: 8
+
+weights:
+  photometric: 1.0
+  ssim: 0.15
+  semantic_consistency: 0.8
+  smoothness: 0.025
+  outlier: 0.08
+  depth_prior: 0.08
+  semantic_prior: 1.5
+
+experiments:
+  sn2sn: {supervised: sn, selfsup: sn, test: sn, weights: {}}
+  sun2sn: {supervised: sun, selfsup: sn, test: sn, weights: {smoothness: 0.01, outlier: 0.07, depth_prior: 0.03}}
+  cs2cs: {supervised: cs, selfsup: cs, test: cs, weights: {smoothness: 0.07}}
+  cs2k: {supervised: cs, selfsup: k, test: k, weights: {smoothness: 0.01, outlier: 0.07, depth_prior: 0.03}}
+
+evaluate:
+  outdoor_depth: {min: 0.001, max: 80.0}
+  indoor_depth: {min: 0.001, max: 10.0}
+  ate_snippet: 5
+  figure_samples: 4
