@@ -59,7 +59,7 @@ supervise:         # stage 1: depth (L1 on inverse depth) + segmentation (cross-
   workers: 1
 
 bootstrap:         # stage 2 (and the self-supervised-only ablation, same hyper-parameters)
-  steps: 400
+  steps: 300
   batch_size: 4
   lr: 0.0002
   scale_max: 1.15

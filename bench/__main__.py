@@ -1,0 +1,65 @@
+"""`make bench`: run every benchmark in its own process (so each peak memory is its own), then write
+reports/bench.json and print a readable summary. Figures are compared as ratios within this one run.
+"""
+from __future__ import annotations
+
+import json
+import platform
+import subprocess
+import sys
+from pathlib import Path
+
+import torch
+
+BENCHMARKS = ("matmul", "train_steps", "view_synthesis", "render", "evaluation")
+OUT = Path("reports/bench.json")
+
+
+def _machine() -> dict:
+    return {"cpu": platform.processor() or platform.machine(), "cores": torch.get_num_threads(),
+            "python": platform.python_version(), "torch": torch.__version__, "platform": platform.platform(),
+            "cuda": torch.cuda.get_device_name() if torch.cuda.is_available() else None}
+
+
+def _run_one(name: str) -> dict:
+    code = f"import json, bench.{name} as b; print('BENCH-RESULT ' + json.dumps(b.run()))"
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    if result.returncode:
+        raise SystemExit(f"benchmark {name} failed:\n{result.stderr[-3000:]}")
+    line = [l for l in result.stdout.splitlines() if l.startswith("BENCH-RESULT ")][-1]
+    return json.loads(line.removeprefix("BENCH-RESULT "))
+
+
+def main() -> None:
+    results = {"machine": _machine()}
+    for name in BENCHMARKS:
+        print(f"running bench/{name}.py ...", flush=True)
+        results[name] = _run_one(name)
+    peak = results["matmul"]["gflops_fp32"]
+    for step in results["train_steps"].values():
+        step["mfu"] = step["gflop_per_step"] / step["seconds_per_step"] / peak
+    vs = results["view_synthesis"]
+    vs["speedup"] = vs["reference_seconds"] / vs["fast_seconds"]
+    OUT.parent.mkdir(parents=True, exist_ok=True)
+    OUT.write_text(json.dumps(results, indent=2) + "\n")
+    print(summary(results))
+
+
+def summary(r: dict) -> str:
+    lines = [f"machine: {r['machine']['cpu']}, {r['machine']['cores']} threads, torch {r['machine']['torch']}",
+             f"fp32 matmul: {r['matmul']['gflops_fp32']:.1f} GFLOP/s"]
+    for name, s in r["train_steps"].items():
+        lines.append(f"{name:>12} step: {s['items_per_second']:.2f} {s['unit']}/s, "
+                     f"{s['gflop_per_step']:.2f} GFLOP/step, MFU {s['mfu']:.2f}, peak RSS {s['peak_rss_mib']:.0f} MiB")
+    vs = r["view_synthesis"]
+    lines.append(f"view synthesis: fast {vs['fast_seconds'] * 1e3:.1f} ms vs reference "
+                 f"{vs['reference_seconds'] * 1e3:.1f} ms per snippet batch ({vs['speedup']:.2f}x)")
+    lines.append(f"renderer: {r['render']['fps']:.1f} frames/s at 416x128 (slowest world; CPU-time rate {r['render']['cpu_fps']:.1f})")
+    ev = r["evaluation"]
+    lines.append(f"evaluation: IoU {ev['iou_images_per_second']:.0f} img/s, depth {ev['depth_images_per_second']:.0f} img/s")
+    lines.append(f"written to {OUT}")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    main()

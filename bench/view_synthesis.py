@@ -1,0 +1,37 @@
+"""The view-synthesis path alone (warp + photometric + SSIM + semantic consistency, every scale, all four
+directed pairs, forward and backward) against the plain per-scale, per-pair reference in the same run."""
+import torch
+
+from bench.common import peak_rss_mib, seconds_per_call
+from bench.reference_view_synthesis import reference_view_synthesis
+from bss.losses import SnippetTerms, view_synthesis_terms
+
+
+def make_batch(b: int = 4, h: int = 64, w: int = 192, classes: int = 11, seed: int = 0) -> SnippetTerms:
+    """A default-profile batch (k: 64x192, 11 classes) with plausible values and gradients enabled."""
+    g = torch.Generator().manual_seed(seed)
+    sizes = [(h >> s, w >> s) for s in range(4)]
+    K = torch.tensor([[0.6 * w, 0, w / 2], [0, 0.6 * w, h / 2], [0, 0, 1.0]]).expand(b, 3, 3).clone()
+
+    def leaf(*shape, low=0.0, high=1.0):
+        return (low + (high - low) * torch.rand(*shape, generator=g)).requires_grad_()
+
+    disp = [leaf(b, 3, 1, *hw, low=0.1, high=1.0) for hw in sizes]
+    mask = [leaf(b, 3, 1, *hw, low=0.5, high=1.0) for hw in sizes]
+    probs = [torch.softmax(leaf(b, 3, classes, *sizes[s]), dim=2) for s in (0, 2, 3)]
+    poses = (0.01 * torch.randn(b, 2, 6, generator=g)).requires_grad_()
+    return SnippetTerms(images=torch.rand(b, 3, 3, h, w, generator=g), K=K, disp=disp, mask=mask, poses=poses,
+                        probs=probs)
+
+
+def _step(fn, batch):
+    terms = fn(batch)
+    sum(terms.values()).backward(retain_graph=True)
+
+
+def run() -> dict:
+    batch = make_batch()
+    fast = seconds_per_call(lambda: _step(view_synthesis_terms, batch), repeats=9)
+    reference = seconds_per_call(lambda: _step(reference_view_synthesis, batch), repeats=9)
+    return {"fast_seconds": fast, "reference_seconds": reference, "batch": "4 snippets, 64x192, 11 classes",
+            "threads": torch.get_num_threads(), "peak_rss_mib": peak_rss_mib()}

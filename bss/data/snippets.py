@@ -1,0 +1,350 @@
+"""The prepared-snippet format shared by the synthetic worlds and every real adapter, and its torch Dataset.
+
+Layout of a prepared folder::
+
+    manifest.json            source, dataset, classes, resolution, splits (count, kind, frames, shards, fields)
+    <split>_<k:03d>.h5       one HDF5 shard per split per <= shard_size items, datasets (N = items in shard):
+        images      (N, T, H, W, 3) uint8          chunk = one item, so one item is read without the shard
+        intrinsics  (N, 3, 3) float32              for (H, W)
+        poses       (N, T, 4, 4) float32           camera-to-world, when known
+        depth       (N, T, Hd, Wd) float32 metres  0 = no measurement, padded; depth_size (N, 2) its true size
+        labels      (N, T, H, W) uint8             class index, 255 void
+
+Writing is resumable (finished shards in ``<out_dir>.partial/`` are reused when their items match) and atomic
+(``out_dir`` appears only when complete), and byte-deterministic: no HDF5 timestamps, fixed chunks, gzip.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import multiprocessing as mp
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Sequence
+
+import cv2
+import h5py
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+from tqdm import tqdm
+
+FORMAT_VERSION = 1
+KINDS = ("frames", "snippets", "sequence")
+FIELDS = ("poses", "depth", "labels")
+MANIFEST = "manifest.json"
+# default shard sizes: >= 500 frames per file (few files keep DVC fast), one item per HDF5 chunk
+FRAMES_PER_SHARD = 500
+SNIPPETS_PER_SHARD = 170
+_COMPRESSION = dict(compression="gzip", compression_opts=4, shuffle=False)
+
+
+@dataclass
+class Sample:
+    """One prepared item.
+
+    images: (T, H, W, 3) uint8; intrinsics: (3, 3) float32 for (H, W); poses: (T, 4, 4) float32 camera-to-world
+    or None; depth: (T, Hd, Wd) float32 metres, 0 = no measurement, or None; labels: (T, H, W) uint8 or None.
+    """
+
+    images: np.ndarray
+    intrinsics: np.ndarray
+    poses: np.ndarray | None = None
+    depth: np.ndarray | None = None
+    labels: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class SplitSource:
+    """What a source offers for one split: `load(items[i]) -> Sample` (both picklable, for worker processes)."""
+
+    kind: str
+    items: Sequence
+    load: Callable
+
+
+def _check_sample(s: Sample, height: int, width: int, where: str) -> int:
+    if s.images.dtype != np.uint8 or s.images.ndim != 4 or s.images.shape[1:] != (height, width, 3):
+        raise ValueError(f"{where}: images must be (T, {height}, {width}, 3) uint8, got "
+                         f"{s.images.shape} {s.images.dtype}")
+    T = s.images.shape[0]
+    if np.shape(s.intrinsics) != (3, 3):
+        raise ValueError(f"{where}: intrinsics must be (3, 3), got {np.shape(s.intrinsics)}")
+    if s.poses is not None and np.shape(s.poses) != (T, 4, 4):
+        raise ValueError(f"{where}: poses must be ({T}, 4, 4), got {np.shape(s.poses)}")
+    if s.depth is not None and (s.depth.ndim != 3 or s.depth.shape[0] != T):
+        raise ValueError(f"{where}: depth must be ({T}, Hd, Wd), got {s.depth.shape}")
+    if s.labels is not None and s.labels.shape != (T, height, width):
+        raise ValueError(f"{where}: labels must be ({T}, {height}, {width}), got {s.labels.shape}")
+    return T
+
+
+def _describe(fn) -> str:
+    """A stable description of a load function (repr of a function includes its address)."""
+    if hasattr(fn, "func"):
+        return f"{_describe(fn.func)}{fn.args!r}{sorted(fn.keywords.items())!r}"
+    return f"{getattr(fn, '__module__', '')}.{getattr(fn, '__qualname__', repr(fn))}"
+
+
+def _shard_key(split, kind, items, load, height, width) -> str:
+    text = json.dumps([FORMAT_VERSION, split, kind, height, width, _describe(load), [repr(i) for i in items]])
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _create(f, name, data_shape, dtype, maxshape):
+    return f.create_dataset(name, shape=data_shape, maxshape=maxshape, dtype=dtype, chunks=(1,) + data_shape[1:],
+                            track_times=False, **_COMPRESSION)
+
+
+def _write_shard(job) -> tuple[str, int]:
+    """Worker: render/load every item of one shard into `<tmp>.h5.tmp`, then rename (atomic per shard)."""
+    path, split, kind, items, load, height, width, key = job
+    tmp = path + ".tmp"
+    with h5py.File(tmp, "w", libver="earliest", track_order=False) as f:
+        fields = None
+        n = len(items)
+        for i, ref in enumerate(items):
+            s = load(ref)
+            where = f"split {split!r} item {i} ({ref!r})"
+            T = _check_sample(s, height, width, where)
+            has = tuple(getattr(s, k) is not None for k in FIELDS)
+            if fields is None:
+                fields, frames = has, T
+                _create(f, "images", (n, T, height, width, 3), np.uint8, None)
+                f.create_dataset("intrinsics", shape=(n, 3, 3), dtype=np.float32, track_times=False)
+                if has[0]:
+                    f.create_dataset("poses", shape=(n, T, 4, 4), dtype=np.float32, track_times=False)
+                if has[1]:
+                    dmax = s.depth.shape[1:]
+                    _create(f, "depth", (n, T) + dmax, np.float32, (n, T, None, None))
+                    f.create_dataset("depth_size", shape=(n, 2), dtype=np.int32, track_times=False)
+                if has[2]:
+                    _create(f, "labels", (n, T, height, width), np.uint8, None)
+            elif has != fields or T != frames:
+                raise ValueError(f"{where}: every item of a split must have the same frames and fields "
+                                 f"({dict(zip(FIELDS, fields))}, T={frames}); got {dict(zip(FIELDS, has))}, T={T}")
+            f["images"][i] = s.images
+            f["intrinsics"][i] = np.asarray(s.intrinsics, np.float32)
+            if has[0]:
+                f["poses"][i] = np.asarray(s.poses, np.float32)
+            if has[1]:
+                hd, wd = s.depth.shape[1:]
+                if hd > dmax[0] or wd > dmax[1]:
+                    dmax = (max(dmax[0], hd), max(dmax[1], wd))
+                    f["depth"].resize((n, frames) + dmax)
+                f["depth"][i, :, :hd, :wd] = s.depth.astype(np.float32)
+                f["depth_size"][i] = (hd, wd)
+            if has[2]:
+                f["labels"][i] = s.labels
+        f.attrs["key"] = key
+        f.attrs["frames"] = frames
+        f.attrs["fields"] = json.dumps(dict(zip(FIELDS, fields)))
+    os.replace(tmp, path)
+    return path, n
+
+
+def _shard_meta(path) -> tuple[str, int, dict]:
+    with h5py.File(path, "r") as f:
+        return str(f.attrs["key"]), int(f.attrs["frames"]), json.loads(f.attrs["fields"])
+
+
+def write_prepared(out_dir, *, dataset: str, source: str, classes: Sequence[str], height: int, width: int,
+                   splits: dict[str, SplitSource], workers: int = 2, shard_size: int | None = None,
+                   progress: bool = True, extra_manifest: dict | None = None) -> dict:
+    """Write a prepared folder (see the module docstring); returns the manifest.
+
+    shard_size: items per shard; default FRAMES_PER_SHARD (T = 1 splits) or SNIPPETS_PER_SHARD.
+    """
+    out_dir = Path(out_dir)
+    if height <= 0 or width <= 0:
+        raise ValueError(f"height and width must be positive, got {height}x{width}")
+    partial = out_dir.with_name(out_dir.name + ".partial")
+    partial.mkdir(parents=True, exist_ok=True)
+    jobs, plan = [], {}
+    for split, src in splits.items():
+        if src.kind not in KINDS:
+            raise ValueError(f"split {split!r}: kind must be one of {KINDS}, got {src.kind!r}")
+        items = list(src.items)
+        if not items:
+            raise ValueError(f"split {split!r} has no items")
+        size = shard_size or (SNIPPETS_PER_SHARD if src.kind == "snippets" else FRAMES_PER_SHARD)
+        nshards = math.ceil(len(items) / size)
+        plan[split] = (src.kind, len(items), [])
+        for k in range(nshards):
+            chunk = items[k * size:(k + 1) * size]
+            name = f"{split}_{k:03d}.h5"
+            plan[split][2].append(name)
+            key = _shard_key(split, src.kind, chunk, src.load, height, width)
+            path = partial / name
+            if path.exists():
+                try:
+                    if _shard_meta(path)[0] == key:
+                        continue  # finished by an earlier, interrupted run
+                except (OSError, KeyError):
+                    pass
+                path.unlink()
+            jobs.append((str(path), split, src.kind, chunk, src.load, height, width, key))
+    total = sum(len(j[3]) for j in jobs)
+    bar = tqdm(total=total, desc=f"prepare {dataset}", unit="item", disable=not progress)
+    if workers > 1 and len(jobs) > 1:
+        ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+        with ctx.Pool(min(workers, len(jobs))) as pool:
+            for _, n in pool.imap_unordered(_write_shard, jobs):
+                bar.update(n)
+    else:
+        for job in jobs:
+            bar.update(_write_shard(job)[1])
+    bar.close()
+    manifest = {"format_version": FORMAT_VERSION, "dataset": dataset, "source": source, "classes": list(classes),
+                "resolution": [int(height), int(width)], "splits": {}}
+    for split, (kind, count, shards) in plan.items():
+        _, frames, fields = _shard_meta(partial / shards[0])
+        manifest["splits"][split] = {"kind": kind, "count": count, "frames": frames, "shards": shards,
+                                     "fields": fields}
+    manifest.update(extra_manifest or {})
+    for stale in partial.iterdir():  # shards of splits or sizes no longer asked for
+        if stale.name != MANIFEST and stale.name not in {s for p in plan.values() for s in p[2]}:
+            stale.unlink()
+    (partial / MANIFEST).write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")
+    old = out_dir.with_name(out_dir.name + ".old")
+    if old.exists():
+        shutil.rmtree(old)
+    if out_dir.exists():
+        os.replace(out_dir, old)
+    os.replace(partial, out_dir)
+    if old.exists():
+        shutil.rmtree(old)
+    return manifest
+
+
+def read_manifest(directory) -> dict:
+    """The manifest of a prepared folder, with a clear error when it is not one."""
+    path = Path(directory) / MANIFEST
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: not a prepared dataset (run stages/prepare.py for it first)")
+    manifest = json.loads(path.read_text())
+    if manifest.get("format_version") != FORMAT_VERSION:
+        raise ValueError(f"{path}: format_version {manifest.get('format_version')}, expected {FORMAT_VERSION}; "
+                         "prepare the dataset again")
+    return manifest
+
+
+class PreparedSplit:
+    """Random access to one split: `len`, `[i] -> Sample` reading only item i's chunks."""
+
+    def __init__(self, directory, split: str):
+        self.dir = Path(directory)
+        self.manifest = read_manifest(directory)
+        if split not in self.manifest["splits"]:
+            raise KeyError(f"{self.dir / MANIFEST}: no split {split!r}; it has {sorted(self.manifest['splits'])}")
+        info = self.manifest["splits"][split]
+        self.split, self.kind, self.frames, self.fields = split, info["kind"], info["frames"], info["fields"]
+        self.shards = info["shards"]
+        sizes, full = [], bool(self.fields["depth"])
+        for name in self.shards:
+            with h5py.File(self.dir / name, "r") as f:
+                sizes.append(f["images"].shape[0])
+                if self.fields["depth"]:
+                    full = full and bool((f["depth_size"][:] == self.manifest["resolution"]).all())
+        self.depth_at_image_size = full  # every item's depth matches its images (so it can be batched)
+        self.offsets = np.cumsum([0] + sizes)
+        self._files = {}
+        self._pid = None
+
+    def __len__(self) -> int:
+        return int(self.offsets[-1])
+
+    def _file(self, k):
+        if self._pid != os.getpid():  # HDF5 handles must not cross a fork (DataLoader workers)
+            self._files, self._pid = {}, os.getpid()
+        if k not in self._files:
+            self._files[k] = h5py.File(self.dir / self.shards[k], "r")
+        return self._files[k]
+
+    def __getitem__(self, i: int) -> Sample:
+        if not 0 <= i < len(self):
+            raise IndexError(f"{self.split}: index {i} out of range [0, {len(self)})")
+        k = int(np.searchsorted(self.offsets, i, side="right") - 1)
+        f, j = self._file(k), i - int(self.offsets[k])
+        depth = None
+        if self.fields["depth"]:
+            hd, wd = f["depth_size"][j]
+            depth = f["depth"][j, :, :hd, :wd]
+        return Sample(images=f["images"][j], intrinsics=f["intrinsics"][j],
+                      poses=f["poses"][j] if self.fields["poses"] else None, depth=depth,
+                      labels=f["labels"][j] if self.fields["labels"] else None)
+
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        state["_files"], state["_pid"] = {}, None
+        return state
+
+
+def scale_crop(sample: Sample, scale: float, x0: int, y0: int) -> Sample:
+    """Zoom by `scale` >= 1 and crop back to (H, W) at (x0, y0), updating K (the paper's augmentation).
+
+    cv2.resize maps pixel centres as u' = (u + 0.5) * s - 0.5, so c' = (c + 0.5) * s - 0.5 - offset, f' = f * s.
+    Images are resized bilinearly, depth and labels with pixel-centre-exact nearest neighbour (no invented values).
+    """
+    T, H, W, _ = sample.images.shape
+    h2, w2 = int(round(H * scale)), int(round(W * scale))
+    sx, sy = w2 / W, h2 / H
+    if not (0 <= x0 <= w2 - W and 0 <= y0 <= h2 - H):
+        raise ValueError(f"crop offset ({x0}, {y0}) outside the zoomed image {w2}x{h2}")
+
+    def zoom(a, interp):
+        return np.stack([cv2.resize(x, (w2, h2), interpolation=interp)[y0:y0 + H, x0:x0 + W] for x in a])
+
+    K = np.asarray(sample.intrinsics, np.float32).copy()
+    K[0, 0] *= sx
+    K[1, 1] *= sy
+    K[0, 2] = (K[0, 2] + 0.5) * sx - 0.5 - x0
+    K[1, 2] = (K[1, 2] + 0.5) * sy - 0.5 - y0
+    depth = sample.depth
+    if depth is not None and depth.shape[1:] == (H, W):
+        depth = zoom(depth, cv2.INTER_NEAREST_EXACT)
+    labels = zoom(sample.labels, cv2.INTER_NEAREST_EXACT) if sample.labels is not None else None
+    return Sample(zoom(sample.images, cv2.INTER_LINEAR), K, sample.poses, depth, labels)
+
+
+class SnippetDataset(Dataset):
+    """Torch view of a prepared split, with random scale-and-crop augmentation (same for all T frames).
+
+    Item dict: images (T, 3, H, W) float in [0, 1]; K (3, 3); labels (T, H, W) long; depth (T, 1, H, W) (only
+    when every item of the split stores it at image size); poses (T, 4, 4) — each when the split has it.
+    Randomness comes only from (seed, epoch, index), so any worker order gives the same batch contents.
+    """
+
+    def __init__(self, directory, split: str, augment: bool = False, scale_max: float = 1.15, seed: int = 0):
+        if scale_max < 1.0:
+            raise ValueError(f"scale_max must be >= 1, got {scale_max}")
+        self.data = PreparedSplit(directory, split)
+        self.augment, self.scale_max, self.seed, self.epoch = augment, scale_max, seed, 0
+        self.height, self.width = self.data.manifest["resolution"]
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def __len__(self) -> int:
+        return len(self.data)
+
+    def __getitem__(self, index: int) -> dict:
+        s = self.data[index]
+        if self.augment:
+            rng = np.random.default_rng([self.seed, self.epoch, index])
+            scale = rng.uniform(1.0, self.scale_max)
+            h2, w2 = int(round(self.height * scale)), int(round(self.width * scale))
+            s = scale_crop(s, scale, int(rng.integers(0, w2 - self.width + 1)),
+                           int(rng.integers(0, h2 - self.height + 1)))
+        out = {"images": torch.from_numpy(np.ascontiguousarray(s.images)).permute(0, 3, 1, 2).float() / 255.0,
+               "K": torch.from_numpy(np.asarray(s.intrinsics, np.float32))}
+        if s.labels is not None:
+            out["labels"] = torch.from_numpy(s.labels.astype(np.int64))
+        if self.data.depth_at_image_size:
+            out["depth"] = torch.from_numpy(np.ascontiguousarray(s.depth, np.float32))[:, None]
+        if s.poses is not None:
+            out["poses"] = torch.from_numpy(np.asarray(s.poses, np.float32))
+        return out

@@ -1,0 +1,156 @@
+"""Class IoU from one confusion matrix accumulated over the whole test set (paper §IV, Tables I and II).
+
+Protocol (REFERENCE.md §3): void ground truth (255) is ignored; IoU_c = TP / (TP + FP + FN); the mean is
+taken over the evaluated classes that occur in the ground truth or the prediction. A class absent from both
+is SKIPPED (as the Cityscapes and ScanNet scripts do, not counted as 0 as AdapNet++ does) and reported.
+
+Cross-dataset evaluation (sun2sn, paper §IV-B): the SUN RGB-D network predicts 37 classes. Its predictions
+are mapped into ScanNet's 20 classes through ``classes.SUN_TO_SCANNET``; a prediction of a SUN-only class
+(e.g. "ceiling") lands in an extra "other" column, so it counts as a false negative of the ground-truth
+class (it is wrong, not void). Ground-truth "otherfurniture", which SUN RGB-D lacks, becomes void, so the
+19 shared classes are the ones evaluated.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from bss.data.classes import CLASSES, SUN_TO_SCANNET, VOID
+
+
+@dataclass(frozen=True)
+class SegEvalSpec:
+    """How a model's predictions and the test labels map into the evaluated class space.
+
+    class_names: the test dataset's classes (C of them, rows of the confusion matrix).
+    pred_lut: (P,) int64, model class index -> test class index, or C for "other" (wrong, not void).
+    gt_lut: (C,) int64, test label -> test class index, or VOID for labels that are not evaluated.
+    evaluated: test class indices that enter the mean.
+    """
+
+    class_names: tuple[str, ...]
+    pred_lut: np.ndarray
+    gt_lut: np.ndarray
+    evaluated: tuple[int, ...]
+    note: str = ""
+
+    @property
+    def num_classes(self) -> int:
+        return len(self.class_names)
+
+
+def eval_spec(model_dataset: str, test_dataset: str) -> SegEvalSpec:
+    """The class mapping for a model trained on ``model_dataset`` tested on ``test_dataset``."""
+    for name in (model_dataset, test_dataset):
+        if name not in CLASSES:
+            raise ValueError(f"unknown dataset {name!r}: expected one of {sorted(CLASSES)}")
+    model_classes, test_classes = CLASSES[model_dataset], CLASSES[test_dataset]
+    num = len(test_classes)
+    if model_classes == test_classes:
+        identity = np.arange(num, dtype=np.int64)
+        return SegEvalSpec(test_classes, identity, identity.copy(), tuple(range(num)),
+                           note=f"{model_dataset} and {test_dataset} share one class list; all {num} evaluated")
+    if (model_dataset, test_dataset) == ("sun", "sn"):
+        pred_lut = np.full(len(model_classes), num, dtype=np.int64)  # SUN-only classes -> "other" (wrong)
+        for sun_index, sn_index in SUN_TO_SCANNET.items():
+            pred_lut[sun_index] = sn_index
+        shared = tuple(sorted(SUN_TO_SCANNET.values()))
+        gt_lut = np.full(num, VOID, dtype=np.int64)
+        gt_lut[list(shared)] = shared
+        dropped = [test_classes[i] for i in range(num) if i not in shared]
+        return SegEvalSpec(test_classes, pred_lut, gt_lut, shared,
+                           note=(f"sun2sn: 37 SUN RGB-D predictions mapped to the {len(shared)} shared ScanNet "
+                                 f"classes; SUN-only predictions count as wrong (not void); ground truth "
+                                 f"{', '.join(dropped)} -> void (paper §IV-B)"))
+    raise ValueError(f"no class mapping from {model_dataset!r} ({len(model_classes)} classes) to "
+                     f"{test_dataset!r} ({len(test_classes)} classes)")
+
+
+def confusion_matrix(pred: torch.Tensor, gt: torch.Tensor, num_classes: int) -> torch.Tensor:
+    """Confusion counts (C, C+1): rows ground truth 0..C-1, columns prediction 0..C (C = "other").
+
+    pred: (B, H, W) long in [0, C]; gt: (B, H, W) long in [0, C-1] or VOID (ignored). Runs on pred's device.
+    """
+    if pred.shape != gt.shape or pred.dim() != 3:
+        raise ValueError(f"pred and gt must both be (B, H, W); got {tuple(pred.shape)} and {tuple(gt.shape)}")
+    keep = gt != VOID
+    gt_kept, pred_kept = gt[keep].long(), pred[keep].long()
+    if gt_kept.numel() and (int(gt_kept.min()) < 0 or int(gt_kept.max()) >= num_classes):
+        raise ValueError(f"gt holds labels outside 0..{num_classes - 1} and {VOID} (void)")
+    if pred_kept.numel() and (int(pred_kept.min()) < 0 or int(pred_kept.max()) > num_classes):
+        raise ValueError(f"pred holds indices outside 0..{num_classes} ({num_classes} = other)")
+    counts = torch.bincount(gt_kept * (num_classes + 1) + pred_kept, minlength=num_classes * (num_classes + 1))
+    return counts.reshape(num_classes, num_classes + 1)
+
+
+@dataclass
+class SegmentationResult:
+    """Class IoU in percent (NaN for skipped classes), their mean over present classes, and what was skipped."""
+
+    class_names: tuple[str, ...]
+    iou: np.ndarray
+    miou: float
+    evaluated: tuple[int, ...]
+    skipped: list[str] = field(default_factory=list)
+
+    def per_class(self) -> dict[str, float]:
+        """Evaluated, non-skipped classes -> IoU %."""
+        return {self.class_names[c]: float(self.iou[c]) for c in self.evaluated if not math.isnan(self.iou[c])}
+
+
+def iou_from_confusion(cm: torch.Tensor | np.ndarray, class_names: tuple[str, ...],
+                       evaluated: tuple[int, ...] | None = None) -> SegmentationResult:
+    """IoU_c = TP / (TP + FP + FN) in %, from a (C, C+1) confusion matrix; classes absent from both skipped."""
+    cm = np.asarray(cm.cpu() if isinstance(cm, torch.Tensor) else cm, dtype=np.float64)
+    num = len(class_names)
+    if cm.shape != (num, num + 1):
+        raise ValueError(f"confusion matrix must be ({num}, {num + 1}); got {cm.shape}")
+    evaluated = tuple(range(num)) if evaluated is None else tuple(evaluated)
+    tp = np.diag(cm[:, :num])
+    gt_total = cm.sum(axis=1)
+    pred_total = cm[:, :num].sum(axis=0)
+    union = gt_total + pred_total - tp
+    iou = np.full(num, np.nan)
+    present = union > 0
+    iou[present] = 100.0 * tp[present] / union[present]
+    skipped = [class_names[c] for c in evaluated if not present[c]]
+    values = [iou[c] for c in evaluated if present[c]]
+    miou = float(np.mean(values)) if values else float("nan")
+    return SegmentationResult(tuple(class_names), iou, miou, evaluated, skipped)
+
+
+class SegmentationMeter:
+    """Accumulates one confusion matrix over a test set for one model (spec gives the class mapping)."""
+
+    def __init__(self, spec: SegEvalSpec, device: torch.device | str = "cpu"):
+        self.spec = spec
+        self._pred_lut = torch.as_tensor(spec.pred_lut, device=device)
+        # gt LUT over 256 values so void (255) stays void after the lookup.
+        gt_lut = np.full(256, VOID, dtype=np.int64)
+        gt_lut[: spec.num_classes] = spec.gt_lut
+        self._gt_lut = torch.as_tensor(gt_lut, device=device)
+        self.cm = torch.zeros(spec.num_classes, spec.num_classes + 1, dtype=torch.long, device=device)
+
+    def map_pred(self, pred: torch.Tensor) -> torch.Tensor:
+        """Model class indices (B, H, W) -> test class indices, C = other."""
+        return self._pred_lut[pred.long()]
+
+    def map_gt(self, gt: torch.Tensor) -> torch.Tensor:
+        """Test labels (B, H, W) -> evaluated labels, VOID where not evaluated."""
+        gt = gt.long()
+        bad = (gt >= self.spec.num_classes) & (gt != VOID)
+        if bad.any():
+            raise ValueError(f"gt holds labels outside 0..{self.spec.num_classes - 1} and {VOID} (void), "
+                             f"e.g. {int(gt[bad][0])}")
+        return self._gt_lut[gt]
+
+    def update(self, pred: torch.Tensor, gt: torch.Tensor) -> None:
+        """pred: (B, H, W) model class indices; gt: (B, H, W) test labels with VOID."""
+        pred, gt = pred.to(self.cm.device), gt.to(self.cm.device)
+        self.cm += confusion_matrix(self.map_pred(pred), self.map_gt(gt), self.spec.num_classes)
+
+    def result(self) -> SegmentationResult:
+        return iou_from_confusion(self.cm, self.spec.class_names, self.spec.evaluated)

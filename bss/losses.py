@@ -1,0 +1,448 @@
+"""The seven losses of the bootstrapped self-supervised stage (paper §III-C, eqs. 2-8) and their total over
+scales, frames and neighbours (§III-D).
+
+Conventions:
+- Means, not sums: every loss averages over pixels (and over colour channels for L_pho / L_SSIM), so a weight
+  means the same at every resolution. The consistency losses divide by |V| as in eqs. 2-4:
+  ``sum_p V(p) O(p) err(p) / max(|V|, 1)`` per image, then the mean over the batch.
+- Softmax vectors are compared with the L1 norm: L_sc and L_S sum |.| over classes, then average over pixels.
+- SSIM: 3x3 box window (average pooling), c1 = 0.01^2, c2 = 0.03^2, reflection padding (as monodepth2) so the
+  map has the image's size and lines up pixel for pixel with V; the loss is 1 - SSIM (eq. 3, no /2, no clip).
+- L_sm acts on mean-normalised *inverse* depth, disp / mean(disp) per image: §III-D says inverse depth is used
+  throughout, and the normalisation keeps it scale invariant as eq. 5 intends; image gradients are averaged
+  over colour channels.
+- L_D compares inverse depth with the teacher's; teacher outputs are always detached.
+- Images at coarser scales are the full image downsampled with area interpolation to that scale's size;
+  intrinsics follow with :func:`bss.geometry.scale_intrinsics` (pixel-centre convention).
+- The snippet total (:func:`snippet_loss`) sums, per term, over scales and over the 3 frames (priors) or the 4
+  directed pairs t1->t2, t2->t1, t2->t3, t3->t2 (consistency), each frame's or pair's value being its batch
+  mean. L_pho, L_SSIM, L_sm, L_om, L_D run at every depth scale; L_sc and L_S at the segmentation scales,
+  matched to depth scales by resolution.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+
+from bss.geometry import (
+    _check,
+    backproject,
+    bilinear_sample,
+    inverse_warp,
+    invert_pose,
+    pose_vec2mat,
+    project,
+    scale_intrinsics,
+    valid_mask,
+)
+
+__all__ = [
+    "SSIM_C1",
+    "SSIM_C2",
+    "TERM_NAMES",
+    "photometric_loss",
+    "ssim",
+    "ssim_loss",
+    "semantic_consistency_loss",
+    "smoothness_loss",
+    "outlier_loss",
+    "depth_prior_loss",
+    "semantic_prior_loss",
+    "SnippetTerms",
+    "view_synthesis_terms",
+    "prior_terms",
+    "snippet_loss",
+]
+
+SSIM_C1 = 0.01**2
+SSIM_C2 = 0.03**2
+# Floor of O inside log: keeps L_om finite when the mask network saturates at 0.
+_MIN_MASK = 1e-6
+# The weight names of LossWeights, in the paper's order (eqs. 2-8); also the keys of snippet_loss's terms.
+TERM_NAMES = (
+    "photometric", "ssim", "semantic_consistency", "smoothness", "outlier", "depth_prior", "semantic_prior",
+)
+NUM_FRAMES = 3
+# Directed pairs (target t -> source t') of a 3-frame snippet: t1->t2, t2->t1, t2->t3, t3->t2.
+NUM_PAIRS = 4
+
+
+def _check_like(name: str, t: torch.Tensor, ref: torch.Tensor, ref_name: str) -> None:
+    if not isinstance(t, torch.Tensor) or t.shape != ref.shape:
+        got = tuple(t.shape) if isinstance(t, torch.Tensor) else type(t).__name__
+        raise ValueError(f"{name}: expected the shape of {ref_name} {tuple(ref.shape)}, got {got}")
+
+
+def _check_pixel_maps(target, warped, valid, mask) -> None:
+    _check("target", target, (None, None, None, None), "(B, C, H, W)")
+    _check_like("warped", warped, target, "target")
+    b, _, h, w = target.shape
+    _check("valid", valid, (b, 1, h, w), f"({b}, 1, {h}, {w})")
+    if mask is not None:
+        _check("mask", mask, (b, 1, h, w), f"({b}, 1, {h}, {w})")
+
+
+def _masked_mean(err: torch.Tensor, valid: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+    """``1/|V| sum_{p in V} O(p) err(p)`` per image, then the batch mean; err, valid, mask: (B, 1, H, W)."""
+    weighted = err * valid if mask is None else err * valid * mask
+    count = valid.sum(dim=(1, 2, 3)).clamp_min(1.0)  # an image with no valid pixel contributes 0
+    return (weighted.sum(dim=(1, 2, 3)) / count).mean()
+
+
+def photometric_loss(
+    target: torch.Tensor, warped: torch.Tensor, valid: torch.Tensor, mask: torch.Tensor | None = None
+) -> torch.Tensor:
+    """L_pho (eq. 2): O-weighted L1 between I_t and the synthesised I_t'(p'), mean over channels and V.
+
+    Args:
+        target: (B, C, H, W) I_t.
+        warped: (B, C, H, W) I_t' sampled at p' (:func:`bss.geometry.inverse_warp`).
+        valid: (B, 1, H, W) V.
+        mask: (B, 1, H, W) outlier mask O_t in [0, 1], or None for O = 1.
+    Returns:
+        scalar.
+    """
+    _check_pixel_maps(target, warped, valid, mask)
+    return _masked_mean((warped - target).abs().mean(dim=1, keepdim=True), valid, mask)
+
+
+def _box3(x: torch.Tensor) -> torch.Tensor:
+    """3x3 local mean with reflection padding; (N, C, H, W) -> (N, C, H, W)."""
+    return F.avg_pool2d(F.pad(x, (1, 1, 1, 1), mode="reflect"), kernel_size=3, stride=1)
+
+
+def _ssim_from_moments(mu_x, xx, mu_y, yy, xy) -> torch.Tensor:
+    """SSIM from the local means of x, y, x^2, y^2 and xy (split out so the target's moments can be reused)."""
+    var_x = xx - mu_x * mu_x
+    var_y = yy - mu_y * mu_y
+    cov = xy - mu_x * mu_y
+    num = (2 * mu_x * mu_y + SSIM_C1) * (2 * cov + SSIM_C2)
+    den = (mu_x * mu_x + mu_y * mu_y + SSIM_C1) * (var_x + var_y + SSIM_C2)
+    return num / den
+
+
+def ssim(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """SSIM map over 3x3 patches (eq. 3's SSIM(p', p)), reflection padding, c1 = 0.01^2, c2 = 0.03^2.
+
+    Args:
+        x, y: (B, C, H, W) with H, W >= 2, values in [0, 1].
+    Returns:
+        (B, C, H, W) SSIM per pixel and channel.
+    """
+    _check("x", x, (None, None, None, None), "(B, C, H, W)")
+    _check_like("y", y, x, "x")
+    if x.shape[2] < 2 or x.shape[3] < 2:
+        raise ValueError(f"x: SSIM's reflection padding needs H, W >= 2, got {tuple(x.shape)}")
+    # Hand-written: kornia.metrics.ssim uses an 11x11 Gaussian window; the paper uses a 3x3 box. All five
+    # local moments come from one pooling call.
+    return _ssim_from_moments(*_box3(torch.cat([x, x * x, y, y * y, x * y], dim=1)).chunk(5, dim=1))
+
+
+def ssim_loss(
+    target: torch.Tensor, warped: torch.Tensor, valid: torch.Tensor, mask: torch.Tensor | None = None
+) -> torch.Tensor:
+    """L_SSIM (eq. 3): O-weighted 1 - SSIM(p', p), mean over channels and V.
+
+    Args:
+        target: (B, C, H, W) I_t.
+        warped: (B, C, H, W) I_t' sampled at p'.
+        valid: (B, 1, H, W) V.
+        mask: (B, 1, H, W) O_t, or None for O = 1.
+    Returns:
+        scalar.
+    """
+    _check_pixel_maps(target, warped, valid, mask)
+    return _masked_mean((1.0 - ssim(target, warped)).mean(dim=1, keepdim=True), valid, mask)
+
+
+def _semantic_l1(probs_t, warped, valid, mask) -> torch.Tensor:
+    return _masked_mean((warped - probs_t).abs().sum(dim=1, keepdim=True), valid, mask)
+
+
+def semantic_consistency_loss(
+    probs_t: torch.Tensor,
+    probs_src: torch.Tensor,
+    depth_t: torch.Tensor,
+    T_t2s: torch.Tensor,
+    K: torch.Tensor,
+    mask: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """L_sc (eq. 4): O-weighted L1 between S_t(p) and S_t'(p'), summed over classes, mean over V.
+
+    Depth, pose, intrinsics and mask are detached here, so this loss trains only the segmentation network
+    (paper: no gradient from L_sc into the depth and ego-motion networks).
+
+    Args:
+        probs_t: (B, C, H, W) softmax of frame t.
+        probs_src: (B, C, H, W) softmax of frame t'.
+        depth_t: (B, 1, H, W) depth of frame t.
+        T_t2s: (B, 4, 4) T_{t->t'}.
+        K: (B, 3, 3) intrinsics at this resolution.
+        mask: (B, 1, H, W) O_t, or None for O = 1.
+    Returns:
+        scalar.
+    """
+    _check("probs_t", probs_t, (None, None, None, None), "(B, C, H, W)")
+    _check_like("probs_src", probs_src, probs_t, "probs_t")
+    warped, valid = inverse_warp(probs_src, depth_t.detach(), T_t2s.detach(), K.detach())
+    mask = None if mask is None else mask.detach()
+    _check_pixel_maps(probs_t, warped, valid, mask)
+    return _semantic_l1(probs_t, warped, valid, mask)
+
+
+def smoothness_loss(disp: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
+    """L_sm (eq. 5): edge-aware first-order smoothness of mean-normalised inverse depth, mean over pixels.
+
+    Args:
+        disp: (B, 1, H, W) inverse depth (positive).
+        image: (B, C, H, W) the frame at the same resolution.
+    Returns:
+        scalar: mean |dx d| e^{-|dx I|} + mean |dy d| e^{-|dy I|}, d = disp / mean(disp) per image.
+    """
+    _check("disp", disp, (None, 1, None, None), "(B, 1, H, W)")
+    b, _, h, w = disp.shape
+    _check("image", image, (b, None, h, w), f"({b}, C, {h}, {w})")
+    d = disp / disp.mean(dim=(2, 3), keepdim=True)
+    d_dx = (d[..., :, 1:] - d[..., :, :-1]).abs()
+    d_dy = (d[..., 1:, :] - d[..., :-1, :]).abs()
+    i_dx = (image[..., :, 1:] - image[..., :, :-1]).abs().mean(dim=1, keepdim=True)
+    i_dy = (image[..., 1:, :] - image[..., :-1, :]).abs().mean(dim=1, keepdim=True)
+    return (d_dx * torch.exp(-i_dx)).mean() + (d_dy * torch.exp(-i_dy)).mean()
+
+
+def outlier_loss(mask: torch.Tensor) -> torch.Tensor:
+    """L_om (eq. 6): -mean log O, cross-entropy of the outlier mask with all-inliers (O floored at 1e-6).
+
+    Args:
+        mask: (B, 1, H, W) O in [0, 1].
+    Returns:
+        scalar.
+    """
+    _check("mask", mask, (None, 1, None, None), "(B, 1, H, W)")
+    return -mask.clamp_min(_MIN_MASK).log().mean()
+
+
+def depth_prior_loss(disp: torch.Tensor, teacher_disp: torch.Tensor) -> torch.Tensor:
+    """L_D (eq. 7): mean |disp - disp_pre| on inverse depth; the teacher is detached.
+
+    Args:
+        disp: (B, 1, H, W) inverse depth.
+        teacher_disp: (B, 1, H, W) the frozen teacher's inverse depth.
+    Returns:
+        scalar.
+    """
+    _check("disp", disp, (None, 1, None, None), "(B, 1, H, W)")
+    _check_like("teacher_disp", teacher_disp, disp, "disp")
+    return (disp - teacher_disp.detach()).abs().mean()
+
+
+def semantic_prior_loss(probs: torch.Tensor, teacher_probs: torch.Tensor) -> torch.Tensor:
+    """L_S (eq. 8): L1 over the softmax vector (sum over classes), mean over pixels; the teacher is detached.
+
+    Args:
+        probs: (B, C, H, W) softmax.
+        teacher_probs: (B, C, H, W) the frozen teacher's softmax.
+    Returns:
+        scalar.
+    """
+    _check("probs", probs, (None, None, None, None), "(B, C, H, W)")
+    _check_like("teacher_probs", teacher_probs, probs, "probs")
+    return (probs - teacher_probs.detach()).abs().sum(dim=1).mean()
+
+
+@dataclass
+class SnippetTerms:
+    """Network outputs for a batch of 3-frame snippets (frame axis 1 = t1, t2, t3); validated on creation.
+
+    Fields:
+        images: (B, 3, 3, H, W) frames in [0, 1].
+        K: (B, 3, 3) intrinsics at (H, W).
+        disp: list over depth scales of (B, 3, 1, Hs, Ws) inverse depth (depth = 1 / disp).
+        mask: list over depth scales of (B, 3, 1, Hs, Ws) outlier mask O in [0, 1].
+        poses: (B, 2, 6) pose-net vectors of T_{t2->t1}, T_{t2->t3}.
+        probs: list over segmentation scales of (B, 3, C, Hs, Ws) softmax, each at the resolution of one depth
+            scale (matched by size), or None (self-supervised only: L_sc and L_S are skipped).
+        teacher_disp: like ``disp`` (frozen teacher), or None (L_D skipped).
+        teacher_probs: like ``probs`` (frozen teacher), or None (L_S skipped).
+    """
+
+    images: torch.Tensor
+    K: torch.Tensor
+    disp: list[torch.Tensor]
+    mask: list[torch.Tensor]
+    poses: torch.Tensor
+    probs: list[torch.Tensor] | None = None
+    teacher_disp: list[torch.Tensor] | None = None
+    teacher_probs: list[torch.Tensor] | None = None
+
+    def __post_init__(self) -> None:
+        _check("images", self.images, (None, NUM_FRAMES, 3, None, None), "(B, 3, 3, H, W)")
+        b = self.images.shape[0]
+        _check("K", self.K, (b, 3, 3), f"({b}, 3, 3)")
+        _check("poses", self.poses, (b, 2, 6), f"({b}, 2, 6)")
+        if not isinstance(self.disp, (list, tuple)) or not self.disp:
+            raise ValueError("disp: expected a non-empty list over scales of (B, 3, 1, Hs, Ws)")
+        for s, d in enumerate(self.disp):
+            _check(f"disp[{s}]", d, (b, NUM_FRAMES, 1, None, None), f"({b}, 3, 1, Hs, Ws)")
+            if min(d.shape[-2:]) < 2:
+                raise ValueError(f"disp[{s}]: SSIM needs every scale to be at least 2x2, got {tuple(d.shape)}")
+        self._check_list("mask", self.mask, self.disp, "disp", required=True)
+        self._check_list("teacher_disp", self.teacher_disp, self.disp, "disp")
+        if self.probs is None:
+            if self.teacher_probs is not None:
+                raise ValueError("teacher_probs: given without probs; pass both or neither")
+            return
+        if not isinstance(self.probs, (list, tuple)) or not self.probs:
+            raise ValueError("probs: expected a non-empty list over scales of (B, 3, C, Hs, Ws) or None")
+        sizes = [tuple(d.shape[-2:]) for d in self.disp]
+        seen = set()
+        for s, p in enumerate(self.probs):
+            _check(f"probs[{s}]", p, (b, NUM_FRAMES, None, None, None), f"({b}, 3, C, Hs, Ws)")
+            size = tuple(p.shape[-2:])
+            if size not in sizes or size in seen:
+                raise ValueError(
+                    f"probs[{s}]: resolution {size} must match exactly one depth scale {sizes}, once per scale"
+                )
+            seen.add(size)
+        self._check_list("teacher_probs", self.teacher_probs, self.probs, "probs")
+
+    @staticmethod
+    def _check_list(name, values, ref, ref_name, required=False) -> None:
+        if values is None and not required:
+            return
+        if not isinstance(values, (list, tuple)) or len(values) != len(ref):
+            raise ValueError(f"{name}: expected a list of {len(ref)} tensors shaped like {ref_name}")
+        for s, (v, r) in enumerate(zip(values, ref)):
+            _check_like(f"{name}[{s}]", v, r, f"{ref_name}[{s}]")
+
+
+def _targets(x: torch.Tensor) -> torch.Tensor:
+    """(B, 3, ...) per frame -> (B, 4, ...) per directed pair's target: t1, t2, t2, t3."""
+    return torch.cat([x[:, 0:2], x[:, 1:3]], dim=1)
+
+
+def _sources(x: torch.Tensor) -> torch.Tensor:
+    """(B, 3, ...) per frame -> (B, 4, ...) per directed pair's source: t2, t1, t3, t2."""
+    return torch.cat([x[:, 1:2], x[:, 0:1], x[:, 2:3], x[:, 1:2]], dim=1)  # one copy (flip would add two)
+
+
+def _pair_transforms(poses: torch.Tensor) -> torch.Tensor:
+    """(B, 2, 6) T_{t2->t1}, T_{t2->t3} -> (B*4, 4, 4) T_{t->t'} of the pairs t1->t2, t2->t1, t2->t3, t3->t2."""
+    b = poses.shape[0]
+    t21, t23 = pose_vec2mat(poses.reshape(b * 2, 6)).unflatten(0, (b, 2)).unbind(1)
+    return torch.stack([invert_pose(t21), t21, t23, invert_pose(t23)], dim=1).flatten(0, 1)
+
+
+def _resized(images: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    """(B, F, C, H, W) frames at another resolution by area interpolation (identity at the same size)."""
+    if tuple(images.shape[-2:]) == size:
+        return images
+    return F.interpolate(images.flatten(0, 1), size=size, mode="area").unflatten(0, images.shape[:2])
+
+
+def _scale_intrinsics_to(K: torch.Tensor, full: tuple[int, int], size: tuple[int, int]) -> torch.Tensor:
+    return scale_intrinsics(K, size[1] / full[1], size[0] / full[0])
+
+
+def view_synthesis_terms(batch: SnippetTerms) -> dict[str, torch.Tensor]:
+    """Consistency losses (eqs. 2-4) summed over depth scales and the 4 directed pairs, each pair's value being
+    its batch mean. All pairs of a scale go through one batched projection and warp; every frame is
+    back-projected once per scale. L_sc only at scales that have segmentation (and only when probs is given).
+
+    Returns:
+        {"photometric", "ssim"[, "semantic_consistency"]} -> scalar.
+    """
+    full = tuple(batch.images.shape[-2:])
+    b = batch.images.shape[0]
+    t_pairs = _pair_transforms(batch.poses)
+    probs_at = {} if batch.probs is None else {tuple(p.shape[-2:]): p for p in batch.probs}
+    pho, ssim_, sc = [], [], []
+    for disp, mask in zip(batch.disp, batch.mask):
+        size = tuple(disp.shape[-2:])
+        k = _scale_intrinsics_to(batch.K, full, size)
+        k_inv = torch.linalg.inv_ex(k).inverse  # inv_ex: no host sync for an error check
+        points = backproject((1.0 / disp).flatten(0, 1), k_inv.repeat_interleave(NUM_FRAMES, 0))
+        coords = project(
+            _targets(points.unflatten(0, (b, NUM_FRAMES))).flatten(0, 1),
+            k.repeat_interleave(NUM_PAIRS, 0),
+            t_pairs,
+        )  # (B*4, Hs, Ws, 2)
+        # Per-pixel weight O * V of each pair and 1/|V| of each pair's image.
+        valid = valid_mask(coords, *size)
+        weight = _targets(mask).flatten(0, 1) * valid
+        inv_count = 1.0 / valid.sum(dim=(1, 2, 3)).clamp_min(1.0)
+        images = _resized(batch.images, size)
+        target = _targets(images).flatten(0, 1)
+        warped = bilinear_sample(_sources(images).flatten(0, 1), coords)
+        # SSIM: the target's local moments once per frame (3, not 4 pairs), outside the warp's gradient path.
+        mu_x, xx = _targets(_box3(torch.cat([images, images * images], dim=2).flatten(0, 1))
+                            .unflatten(0, (b, NUM_FRAMES))).flatten(0, 1).chunk(2, dim=1)
+        mu_y, yy, xy = _box3(torch.cat([warped, warped * warped, target * warped], dim=1)).chunk(3, dim=1)
+        errors = torch.cat([
+            (warped - target).abs().mean(dim=1, keepdim=True),
+            (1.0 - _ssim_from_moments(mu_x, xx, mu_y, yy, xy)).mean(dim=1, keepdim=True),
+        ], dim=1)  # (B*4, 2, Hs, Ws): photometric and SSIM errors reduced together
+        per_pair = (errors * weight).sum(dim=(2, 3)) * inv_count[:, None]
+        pho.append(per_pair[:, 0].mean())
+        ssim_.append(per_pair[:, 1].mean())
+        probs = probs_at.get(size)
+        if probs is not None:
+            # Detached geometry and mask: L_sc trains the segmentation network only (paper §III-C).
+            warped_probs = bilinear_sample(_sources(probs).flatten(0, 1), coords.detach())
+            error = (warped_probs - _targets(probs).flatten(0, 1)).abs().sum(dim=1, keepdim=True)
+            sc.append(((error * weight.detach()).sum(dim=(1, 2, 3)) * inv_count).mean())
+    # Each value above averaged over the B*4 stacked pairs; x4 makes it the sum over pairs of batch means.
+    terms = {"photometric": NUM_PAIRS * torch.stack(pho).sum(), "ssim": NUM_PAIRS * torch.stack(ssim_).sum()}
+    if sc:
+        terms["semantic_consistency"] = NUM_PAIRS * torch.stack(sc).sum()
+    return terms
+
+
+def prior_terms(batch: SnippetTerms) -> dict[str, torch.Tensor]:
+    """Prior losses (eqs. 5-8) summed over scales and the 3 frames, each frame's value being its batch mean.
+
+    Returns:
+        {"smoothness", "outlier"[, "depth_prior"][, "semantic_prior"]} -> scalar; L_D needs teacher_disp,
+        L_S needs teacher_probs.
+    """
+    smooth, outlier, depth_prior, semantic_prior = [], [], [], []
+    for s, (disp, mask) in enumerate(zip(batch.disp, batch.mask)):
+        images = _resized(batch.images, tuple(disp.shape[-2:]))
+        smooth.append(smoothness_loss(disp.flatten(0, 1), images.flatten(0, 1)))
+        outlier.append(outlier_loss(mask.flatten(0, 1)))
+        if batch.teacher_disp is not None:
+            depth_prior.append(depth_prior_loss(disp.flatten(0, 1), batch.teacher_disp[s].flatten(0, 1)))
+    if batch.teacher_probs is not None:
+        for probs, teacher in zip(batch.probs, batch.teacher_probs):
+            semantic_prior.append(semantic_prior_loss(probs.flatten(0, 1), teacher.flatten(0, 1)))
+    # x3: the sum over frames of batch means (each call averaged over the B*3 stacked frames).
+    terms = {"smoothness": torch.stack(smooth).sum(), "outlier": torch.stack(outlier).sum()}
+    if depth_prior:
+        terms["depth_prior"] = torch.stack(depth_prior).sum()
+    if semantic_prior:
+        terms["semantic_prior"] = torch.stack(semantic_prior).sum()
+    return {name: NUM_FRAMES * value for name, value in terms.items()}
+
+
+def snippet_loss(batch: SnippetTerms, weights: Any) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """The total of §III-D: L = sum_s sum_t [L^s_prior,t + sum_{t' in n(t)} L^s_{t->t'}].
+
+    Args:
+        batch: the snippets' network outputs (:class:`SnippetTerms`).
+        weights: any object with float attributes named as :data:`TERM_NAMES` (bss.config.LossWeights).
+    Returns:
+        total: scalar, sum of weight * term.
+        terms: unweighted scalars keyed by :data:`TERM_NAMES`, each summed over scales and frames / directed
+            pairs (see :func:`view_synthesis_terms`, :func:`prior_terms`). Terms whose inputs are None
+            (probs, teacher_disp, teacher_probs) are absent, not zero.
+    """
+    missing = [name for name in TERM_NAMES if not hasattr(weights, name)]
+    if missing:
+        raise ValueError(f"weights: missing attribute(s) {missing}; expected all of {list(TERM_NAMES)}")
+    found = {**view_synthesis_terms(batch), **prior_terms(batch)}
+    terms = {name: found[name] for name in TERM_NAMES if name in found}
+    total = sum(float(getattr(weights, name)) * value for name, value in terms.items())
+    return total, terms

@@ -1,0 +1,207 @@
+"""The three networks of paper §III-A, built, saved and loaded by name.
+
+arch "dispnet" -> DispNet(width), "posenet" -> PoseNet(width, num_source), "adapnet" -> AdapNetPP(num_classes,
+width, dropout). Width rule for every layer: channels = max(4, floor(c * width + 0.5)); the 1- and C-channel
+output heads are never scaled. Checkpoints are {"arch", "cfg", "state_dict", "extra"} files read with
+`torch.load(weights_only=True)`.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from bss.nets.adapnet import AdapNetPP
+from bss.nets.dispnet import DepthOutput, DispNet
+from bss.nets.posenet import PoseNet
+
+__all__ = ["AdapNetPP", "CheckpointError", "DepthOutput", "DispNet", "PoseNet", "build_model", "init_from_resnet",
+           "load_model", "save_model"]
+
+ARCHS: dict[str, type[nn.Module]] = {"dispnet": DispNet, "posenet": PoseNet, "adapnet": AdapNetPP}
+# Constructor keys that change the tensors' shapes: a checkpoint must agree with the caller on these.
+STRUCTURAL = {"dispnet": ("width",), "posenet": ("width", "num_source"), "adapnet": ("num_classes", "width")}
+OPTIONS = {"dispnet": ("width",), "posenet": ("width", "num_source"), "adapnet": ("num_classes", "width", "dropout")}
+DEFAULTS = {"dispnet": {"width": 1.0}, "posenet": {"width": 1.0, "num_source": 2},
+            "adapnet": {"width": 1.0, "dropout": 0.5}}
+RESNET_PREFIXES = ("conv1.", "bn1.", "layer1.", "layer2.", "layer3.", "layer4.")
+
+
+class CheckpointError(ValueError):
+    """A checkpoint or weights file that cannot be used; the message names the file and what was expected."""
+
+
+def _check_arch(arch: str) -> None:
+    if arch not in ARCHS:
+        raise ValueError(f"arch: expected one of {sorted(ARCHS)}, got {arch!r}")
+
+
+def build_model(arch: str, **cfg: Any) -> nn.Module:
+    """A fresh network of `arch` from its config keys (see OPTIONS); None values count as unset.
+
+    `init` (dispnet, adapnet): path of a local torchvision ResNet-50 state dict to start from (init_from_resnet).
+    """
+    _check_arch(arch)
+    cfg = {k: v for k, v in cfg.items() if v is not None}
+    init = cfg.pop("init", None) if arch in ("dispnet", "adapnet") else None
+    unknown = sorted(set(cfg) - set(OPTIONS[arch]))
+    if unknown:
+        raise ValueError(f"{arch}: unknown config keys {unknown}; valid keys: {list(OPTIONS[arch])}"
+                         + (" and init" if arch != "posenet" else ""))
+    model = ARCHS[arch](**cfg)
+    if init is not None:
+        init_from_resnet(model, init)
+    return model
+
+
+def _full_cfg(arch: str, cfg: dict) -> dict:
+    """cfg with the constructor defaults filled in and `init` dropped (a checkpoint already holds the weights)."""
+    return {**DEFAULTS[arch], **{k: v for k, v in cfg.items() if k != "init" and v is not None}}
+
+
+def save_model(path: str | os.PathLike, model: nn.Module, arch: str, cfg: dict, extra: dict | None = None) -> None:
+    """Write {"arch", "cfg", "state_dict", "extra"} to `path` atomically (temporary file, then os.replace).
+
+    `cfg` must describe `model` (checked on STRUCTURAL keys); `extra` may hold tensors, numbers, strings, lists
+    and dicts only (what `torch.load(weights_only=True)` reads back), e.g. an optimizer state dict and the step.
+    """
+    _check_arch(arch)
+    model = getattr(model, "module", model)  # a DistributedDataParallel wrapper saves its inner model
+    if not isinstance(model, ARCHS[arch]):
+        raise ValueError(f"save_model: arch {arch!r} expects a {ARCHS[arch].__name__}, got {type(model).__name__}")
+    cfg = _full_cfg(arch, dict(cfg))
+    diff = [f"{k}={cfg.get(k)} (model: {getattr(model, k)})" for k in STRUCTURAL[arch]
+            if cfg.get(k) != getattr(model, k)]
+    if diff:
+        raise ValueError(f"save_model: cfg does not describe the model: {', '.join(diff)}")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    blob = {"arch": arch, "cfg": cfg, "state_dict": model.state_dict(),
+            "extra": extra if extra is not None else {}}
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save(blob, f)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _read(path: Path, map_location: Any, what: str) -> Any:
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such {what} file")
+    try:
+        return torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as exc:  # torch raises several types for truncated or non-torch files
+        raise CheckpointError(f"{path}: cannot be read as a {what} file ({type(exc).__name__}: {exc})") from exc
+
+
+def load_model(path: str | os.PathLike, arch: str | None = None, cfg: dict | None = None,
+               map_location: Any = "cpu") -> tuple[nn.Module, dict]:
+    """Rebuild the network saved at `path`; meta = {"arch", "cfg", "extra"}.
+
+    If `arch` or `cfg` is given, the file must hold that arch with the same structural keys (STRUCTURAL);
+    other keys of `cfg` (dropout) override the saved ones. Anything else raises CheckpointError.
+    """
+    path = Path(path)
+    blob = _read(path, map_location, "checkpoint")
+    if not isinstance(blob, dict) or not {"arch", "cfg", "state_dict"} <= set(blob):
+        found = sorted(blob) if isinstance(blob, dict) else type(blob).__name__
+        raise CheckpointError(f"{path}: not a bss checkpoint (expected keys arch, cfg, state_dict; found {found})")
+    saved_arch, saved_cfg = blob["arch"], dict(blob["cfg"])
+    if saved_arch not in ARCHS:
+        raise CheckpointError(f"{path}: holds unknown arch {saved_arch!r}")
+    if arch is not None and arch != saved_arch:
+        raise CheckpointError(f"{path}: holds arch {saved_arch!r} (cfg {saved_cfg}), expected arch {arch!r}"
+                              + (f" (cfg {cfg})" if cfg else ""))
+    wanted = dict(saved_cfg)
+    if cfg is not None:
+        want = _full_cfg(saved_arch, cfg)
+        diff = [k for k in STRUCTURAL[saved_arch] if want.get(k) != saved_cfg.get(k)]
+        if diff:
+            raise CheckpointError(
+                f"{path}: holds {saved_arch} with {', '.join(f'{k}={saved_cfg.get(k)}' for k in diff)}, "
+                f"expected {', '.join(f'{k}={want.get(k)}' for k in diff)} (saved cfg {saved_cfg}, "
+                f"expected cfg {want})")
+        wanted.update(want)
+    try:
+        model = build_model(saved_arch, **wanted)
+    except (TypeError, ValueError) as exc:
+        raise CheckpointError(f"{path}: cannot build arch {saved_arch!r} from cfg {wanted}: {exc}") from exc
+    try:
+        model.load_state_dict(blob["state_dict"])
+    except (RuntimeError, TypeError) as exc:
+        raise CheckpointError(f"{path}: weights do not fit arch {saved_arch!r} with cfg {wanted}: {exc}") from exc
+    return model, {"arch": saved_arch, "cfg": wanted, "extra": blob.get("extra", {})}
+
+
+def _read_resnet(path: Path) -> dict[str, torch.Tensor]:
+    state = _read(path, "cpu", "ResNet-50 state dict")
+    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()) \
+            or "conv1.weight" not in state or "layer4.2.conv3.weight" not in state:
+        found = sorted(state)[:6] if isinstance(state, dict) else type(state).__name__
+        raise CheckpointError(f"{path}: not a torchvision-format ResNet-50 state dict (expected tensors named "
+                              f"conv1.weight, bn1.*, layer1..layer4.*; found {found})")
+    return state
+
+
+def _init_adapnet(model: AdapNetPP, state: dict[str, torch.Tensor], path: Path) -> list[str]:
+    own = model.state_dict()
+    # Files saved before torch 0.4 (e.g. torchvision's original resnet50 weights) have no BN step counters.
+    keys = [k for k in own if k.startswith(RESNET_PREFIXES)
+            and (k in state or not k.endswith(".num_batches_tracked"))]
+    missing = [k for k in keys if k not in state]
+    wrong = [f"{k} {tuple(state[k].shape)} vs {tuple(own[k].shape)}" for k in keys
+             if k in state and state[k].shape != own[k].shape]
+    if missing or wrong:
+        raise CheckpointError(
+            f"{path}: does not fit the AdapNet++ backbone at width {model.width} (a torchvision ResNet-50 fits "
+            f"width 1.0); missing {missing[:3]}{'...' if len(missing) > 3 else ''}, file vs model shapes "
+            f"{wrong[:3]}{'...' if len(wrong) > 3 else ''}")
+    # The multiscale units keep one conv2 kernel (split by output channel at run time), so every tensor maps 1:1.
+    model.load_state_dict({k: state[k] for k in keys}, strict=False)
+    return keys
+
+
+def _init_dispnet(model: DispNet, state: dict[str, torch.Tensor], path: Path) -> list[str]:
+    """ResNet's conv1 + bn1 folded into DispNet's first conv (both 7x7, stride 2, 3 input channels, then ReLU)."""
+    conv = model.conv1[0]
+    n = conv.out_channels
+    w = state["conv1.weight"]
+    bn = {k: state.get(f"bn1.{k}") for k in ("weight", "bias", "running_mean", "running_var")}
+    if w.shape[1:] != conv.weight.shape[1:] or w.shape[0] < n or any(v is None for v in bn.values()):
+        raise CheckpointError(f"{path}: conv1.weight {tuple(w.shape)} with bn1.* cannot start DispNet's first conv "
+                              f"{tuple(conv.weight.shape)} (needs 3x7x7 kernels, at least {n} filters)")
+    mean = torch.tensor((0.485, 0.456, 0.406)).view(1, 3, 1, 1)
+    std = torch.tensor((0.229, 0.224, 0.225)).view(1, 3, 1, 1)
+    # ResNet sees (x - mean) / std, DispNet 2x - 1: x_resnet = x_disp / (2 std) + (0.5 - mean) / std, so the
+    # folded layer matches ResNet's relu(bn1(conv1)) exactly away from the zero-padded border.
+    w = w[:n].double()
+    scale = bn["weight"][:n].double() / torch.sqrt(bn["running_var"][:n].double() + 1e-5)
+    offset = (w * ((0.5 - mean) / std).double()).sum(dim=(1, 2, 3))
+    with torch.no_grad():
+        conv.weight.copy_((w / (2 * std.double()) * scale.view(-1, 1, 1, 1)).float())
+        conv.bias.copy_((scale * (offset - bn["running_mean"][:n].double()) + bn["bias"][:n].double()).float())
+    return ["conv1.0.weight", "conv1.0.bias"]
+
+
+def init_from_resnet(model: nn.Module, path: str | os.PathLike) -> list[str]:
+    """Start a network from a local torchvision-format ResNet-50 state dict; returns the model keys loaded.
+
+    AdapNetPP: the whole backbone (conv1, bn1, layer1..layer4; needs width 1); decoder and eASPP untouched.
+    DispNet: only its first conv shares ResNet's kernel shape; it gets conv1 + bn1 folded (first filters).
+    Nothing is ever downloaded: `path` must be a local file.
+    """
+    path = Path(path)
+    model = getattr(model, "module", model)
+    if isinstance(model, AdapNetPP):
+        return _init_adapnet(model, _read_resnet(path), path)
+    if isinstance(model, DispNet):
+        return _init_dispnet(model, _read_resnet(path), path)
+    raise ValueError(f"init_from_resnet: no ResNet-50 tensor fits a {type(model).__name__} "
+                     f"(only AdapNetPP and DispNet)")

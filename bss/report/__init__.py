@@ -1,0 +1,2 @@
+"""Reports: the paper's Tables I-IV from the metrics files (tables), figures (figures), published numbers
+(paper_results)."""

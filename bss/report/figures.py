@@ -1,0 +1,213 @@
+"""Figures (matplotlib, PNG): the qualitative grid of the paper's Figures 3 and 4, depth maps, training curves.
+
+Every figure has a fixed size (figure_size, no tight bounding box), so its pixel size is known in advance.
+"""
+from __future__ import annotations
+
+import csv
+import os
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # files only; no display on the machines that run the stages
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.patches import Patch  # noqa: E402
+
+from bss.data.classes import CLASSES, VOID  # noqa: E402
+
+DPI = 100
+PANEL_IN = 2.0  # width of one image panel, inches
+LEGEND_COLS = 8
+LEGEND_ROW_IN = 0.17  # height of one row of the class legend under the qualitative grid
+TITLE_IN = 0.5
+
+# Cityscapes' official colours for the 11 classes, and ScanNet's benchmark colours for its 20.
+_CS_COLOURS = ((70, 130, 180), (70, 70, 70), (128, 64, 128), (244, 35, 232), (190, 153, 153), (107, 142, 35),
+               (153, 153, 153), (0, 0, 142), (220, 220, 0), (220, 20, 60), (255, 0, 0))
+_SN_COLOURS = ((174, 199, 232), (152, 223, 138), (31, 119, 180), (255, 187, 120), (188, 189, 34),
+               (140, 86, 75), (255, 152, 150), (214, 39, 40), (197, 176, 213), (148, 103, 189),
+               (196, 156, 148), (23, 190, 207), (247, 182, 210), (219, 219, 141), (255, 127, 14),
+               (158, 218, 229), (44, 160, 44), (112, 128, 144), (227, 119, 194), (82, 84, 163))
+OTHER_COLOUR = (128, 128, 128)  # a prediction outside the evaluated classes (sun2sn's SUN-only classes)
+FIXED, BROKE = (0, 200, 0), (230, 0, 0)
+
+
+def palette(dataset: str) -> np.ndarray:
+    """(C, 3) uint8 class colours of a dataset."""
+    if dataset in ("cs", "k"):
+        return np.array(_CS_COLOURS, np.uint8)
+    if dataset == "sn":
+        return np.array(_SN_COLOURS, np.uint8)
+    if dataset == "sun":
+        cmap = plt.get_cmap("tab20b")(np.linspace(0, 1, 20))[:, :3].tolist() + \
+            plt.get_cmap("tab20c")(np.linspace(0, 1, 17))[:, :3].tolist()
+        return (np.array(cmap) * 255).astype(np.uint8)
+    raise ValueError(f"no palette for dataset {dataset!r}: expected one of {sorted(CLASSES)}")
+
+
+def colorize(labels: np.ndarray, colours: np.ndarray) -> np.ndarray:
+    """labels (H, W) in 0..C (C = other) or VOID -> (H, W, 3) uint8; void is black."""
+    table = np.zeros((256, 3), np.uint8)
+    table[: len(colours)] = colours
+    table[len(colours)] = OTHER_COLOUR
+    table[VOID] = 0
+    return table[labels.astype(np.uint8)]
+
+
+def change_map(image: np.ndarray, gt: np.ndarray, sup: np.ndarray, boot: np.ndarray) -> np.ndarray:
+    """Dimmed grey input with pixels the bootstrap fixed in green and broke in red (void gt unmarked).
+
+    image: (H, W, 3) uint8; gt, sup, boot: (H, W) labels in the evaluated class space.
+    """
+    grey = (0.35 * image.mean(axis=2, keepdims=True)).repeat(3, axis=2).astype(np.uint8)
+    valid = gt != VOID
+    grey[valid & (sup != gt) & (boot == gt)] = FIXED
+    grey[valid & (sup == gt) & (boot != gt)] = BROKE
+    return grey
+
+
+def legend_height(entries: int) -> float:
+    """Inches the qualitative grid's legend of ``entries`` swatches takes (LEGEND_COLS per row).
+
+    The grid's legend has the classes plus 4 swatches: fixed, broken, void and (when predicted) other.
+    """
+    return 0.15 + LEGEND_ROW_IN * -(-entries // LEGEND_COLS)
+
+
+def figure_size(rows: int, cols: int, aspect: float, extra_in: float = 0.0) -> tuple[float, float]:
+    """Figure (width, height) in inches for a grid of image panels of height/width ``aspect``."""
+    return cols * PANEL_IN, rows * PANEL_IN * aspect + TITLE_IN + extra_in
+
+
+def _save(fig, png_path):
+    png_path = Path(png_path)
+    png_path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = png_path.with_name(png_path.stem + ".tmp.png")
+    fig.savefig(tmp, dpi=DPI, format="png")
+    plt.close(fig)
+    os.replace(tmp, png_path)
+
+
+def _grid(rows, cols, aspect, extra_in=0.0):
+    width, height = figure_size(rows, cols, aspect, extra_in)
+    fig, axes = plt.subplots(rows, cols, figsize=(width, height), squeeze=False)
+    top = 1 - TITLE_IN / height
+    bottom = extra_in / height
+    fig.subplots_adjust(left=0.01, right=0.99, top=top - 0.02 * (1 - bottom), bottom=bottom, wspace=0.04,
+                        hspace=0.08)
+    for ax in axes.flat:
+        ax.set_xticks([])
+        ax.set_yticks([])
+    return fig, axes
+
+
+def qualitative_grid(images, gts, sups, boots, class_names, colours, png_path, title: str) -> None:
+    """Paper Figs. 3/4: input | ground truth | supervised | bootstrapped | fixed (green) / broke (red).
+
+    images: list of (H, W, 3) uint8; gts, sups, boots: lists of (H, W) labels in the test class space
+    (void 255 in gts, C = "other" allowed in predictions). class_names/colours: the test classes.
+    """
+    if not (len(images) == len(gts) == len(sups) == len(boots)) or not images:
+        raise ValueError("images, gts, sups and boots must be equally long, non-empty lists")
+    aspect = images[0].shape[0] / images[0].shape[1]
+    fig, axes = _grid(len(images), 5, aspect, legend_height(len(class_names) + 4))
+    headers = ("input", "ground truth", "supervised", "bootstrapped", "bootstrap fixed / broke")
+    for r, (img, gt, sup, boot) in enumerate(zip(images, gts, sups, boots)):
+        panels = (img, colorize(gt, colours), colorize(sup, colours), colorize(boot, colours),
+                  change_map(img, gt, sup, boot))
+        for c, panel in enumerate(panels):
+            axes[r, c].imshow(panel, interpolation="nearest")
+            if r == 0:
+                axes[r, c].set_title(headers[c], fontsize=9)
+    handles = [Patch(color=np.array(colours[i]) / 255, label=name) for i, name in enumerate(class_names)]
+    if any((p == len(colours)).any() for p in list(sups) + list(boots)):
+        handles.append(Patch(color=np.array(OTHER_COLOUR) / 255, label="other (not a test class)"))
+    handles += [Patch(color=np.array(FIXED) / 255, label="fixed by bootstrap"),
+                Patch(color=np.array(BROKE) / 255, label="broken by bootstrap"),
+                Patch(color=(0, 0, 0), label="void")]
+    fig.legend(handles=handles, loc="lower center", ncol=LEGEND_COLS, fontsize=6, frameon=False)
+    fig.suptitle(title, fontsize=10)
+    _save(fig, png_path)
+
+
+def _inverse(depth: np.ndarray) -> np.ndarray:
+    out = np.zeros_like(depth, dtype=np.float64)
+    np.divide(1.0, depth, out=out, where=depth > 0)
+    return out
+
+
+def depth_grid(images, gt_depths, predictions: dict[str, list], png_path, title: str) -> None:
+    """Input | ground truth | one column per model's depth, all shown as inverse depth (magma).
+
+    images: list of (H, W, 3) uint8; gt_depths: list of (Hd, Wd) metres (0 = none) or None entries;
+    predictions: {"supervised": [(H', W') depth, ...], ...}. Each panel spans its own minimum to 95th
+    percentile (scale-free, as the self-supervised model's depth has an arbitrary scale); no depth is white.
+    """
+    names = list(predictions)
+    if not images or any(len(v) != len(images) for v in predictions.values()) or len(gt_depths) != len(images):
+        raise ValueError("images, gt_depths and every predictions list must be equally long, non-empty")
+    aspect = images[0].shape[0] / images[0].shape[1]
+    fig, axes = _grid(len(images), 2 + len(names), aspect)
+    headers = ["input", "ground truth (inverse)"] + [f"{n} (inverse)" for n in names]
+    for r, img in enumerate(images):
+        axes[r, 0].imshow(img)
+        panels = [gt_depths[r]] + [predictions[n][r] for n in names]
+        for c, depth in enumerate(panels, start=1):
+            ax = axes[r, c]
+            if depth is None:
+                ax.text(0.5, 0.5, "no depth", ha="center", va="center", transform=ax.transAxes)
+                continue
+            inv = _inverse(np.asarray(depth))
+            seen = inv[inv > 0]
+            vmin, vmax = (seen.min(), np.percentile(seen, 95)) if seen.size else (0.0, 1.0)
+            ax.imshow(np.where(inv > 0, inv, np.nan), cmap="magma", vmin=vmin, vmax=max(vmax, vmin + 1e-12),
+                      aspect="auto", interpolation="nearest")
+        for c, header in enumerate(headers):
+            if r == 0:
+                axes[r, c].set_title(header, fontsize=9)
+    fig.suptitle(title, fontsize=10)
+    _save(fig, png_path)
+
+
+def read_dvclive_tsv(path: str | Path) -> tuple[np.ndarray, np.ndarray, str]:
+    """(steps, values, metric name) from one dvclive plots/metrics/*.tsv (columns step, <name>; older dvclive
+    versions add a timestamp column)."""
+    with open(path, newline="") as handle:
+        rows = list(csv.DictReader(handle, delimiter="\t"))
+    if not rows:
+        return np.zeros(0), np.zeros(0), Path(path).stem
+    names = [k for k in rows[0] if k not in ("timestamp", "step")]
+    if "step" not in rows[0] or len(names) != 1:
+        raise ValueError(f"{path}: expected dvclive columns step and one metric; got {list(rows[0])}")
+    steps = np.array([float(r["step"]) for r in rows])
+    values = np.array([float(r[names[0]]) for r in rows])
+    return steps, values, names[0]
+
+
+CURVE_COLS = 3
+CURVE_W_IN, CURVE_H_IN = 3.2, 2.2
+
+
+def plot_training_curves(live_dir: str | Path, png_path: str | Path) -> None:
+    """One panel per logged metric (every plots/metrics/**/*.tsv under a dvclive dir), value vs step."""
+    metrics_dir = Path(live_dir) / "plots" / "metrics"
+    tsvs = sorted(metrics_dir.rglob("*.tsv"))
+    if not tsvs:
+        raise ValueError(f"{metrics_dir}: no dvclive metric files (*.tsv) to plot")
+    cols = min(CURVE_COLS, len(tsvs))
+    rows = -(-len(tsvs) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(cols * CURVE_W_IN, rows * CURVE_H_IN + TITLE_IN), squeeze=False)
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.12 / rows, top=1 - TITLE_IN / (rows * CURVE_H_IN + TITLE_IN),
+                        wspace=0.35, hspace=0.6)
+    for ax, tsv in zip(axes.flat, tsvs):
+        steps, values, _ = read_dvclive_tsv(tsv)
+        ax.plot(steps, values, lw=1)
+        ax.set_title(str(tsv.relative_to(metrics_dir).with_suffix("")), fontsize=8)
+        ax.set_xlabel("step", fontsize=7)
+        ax.tick_params(labelsize=6)
+    for ax in list(axes.flat)[len(tsvs):]:
+        ax.set_visible(False)
+    fig.suptitle(f"training curves: {Path(live_dir).name}", fontsize=10)
+    _save(fig, png_path)

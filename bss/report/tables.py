@@ -1,0 +1,275 @@
+"""The paper's Tables I-IV rebuilt from reports/metrics/<exp>.json and reports/eval/<exp>/info.json alone.
+
+Layouts follow the paper (§IV): a baseline row in absolute numbers, then the bootstrapped row as the signed
+change over it; class IoU in %; each of our rows is followed by the paper's published row, labeled "paper".
+Each table also says which data made our numbers (synthetic stand-in or real dataset, resolution, widths).
+CSV cells are numbers (deltas signed, empty where a value is missing); Markdown cells are formatted text.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pandas as pd
+
+from bss.data.classes import CITYSCAPES_11, SCANNET_20
+from bss.evaluate import class_slug  # no torch import: tabulate reads JSON only
+from bss.report import paper_results as paper
+
+MISSING = "—"
+DATASET_NAMES = {"cs": "Cityscapes", "k": "KITTI", "sn": "ScanNet", "sun": "SUN RGB-D"}
+DEPTH_HEADERS = {"abs_rel": "Abs Rel", "sq_rel": "Sq Rel", "rmse": "RMSE", "rmse_log": "RMSE log",
+                 "a1": "δ<1.25", "a2": "δ<1.25²", "a3": "δ<1.25³", "scale": "Scale"}
+CLASS_HEADERS = {"mean": "Mean", "otherfurniture": "Other furniture", "sign": "Traffic sign"}
+# Table I is printed in two halves, as in the paper, so a page can hold it.
+TABLE1_SPLIT = 12
+
+
+@dataclass
+class Table:
+    """One output table: CSV frame (numbers), Markdown text, and the lines saying what data made it."""
+
+    name: str
+    title: str
+    frame: pd.DataFrame
+    markdown: str
+    made_from: list[str] = field(default_factory=list)
+
+
+def load_reports(metrics_dir: str | Path, info_dir: str | Path) -> dict[str, dict]:
+    """{exp: {"metrics": {...}, "info": {...}}} from <metrics_dir>/<exp>.json and <info_dir>/<exp>/info.json."""
+    reports = {}
+    for path in sorted(Path(metrics_dir).glob("*.json")):
+        exp = path.stem
+        try:
+            metrics = json.loads(path.read_text())
+        except json.JSONDecodeError as error:
+            raise ValueError(f"{path}: not valid JSON ({error})") from None
+        info_path = Path(info_dir) / exp / "info.json"
+        info = json.loads(info_path.read_text()) if info_path.is_file() else {}
+        reports[exp] = {"metrics": metrics, "info": info}
+    return reports
+
+
+def describe_data(exp: str, info: dict) -> str:
+    """One line: which data and models made an experiment's numbers."""
+    data = info.get("data")
+    if not data:
+        return f"{exp}: no info.json (data unknown)"
+    name = DATASET_NAMES.get(data.get("dataset"), data.get("dataset"))
+    kind = f"synthetic stand-in for {name}" if data.get("source") == "synthetic" else \
+        f"real {name} ({data.get('source')})"
+    widths = ", ".join(f"{arch} {w:g}" for arch, w in sorted(info.get("widths", {}).items()))
+    return (f"{exp}: {kind}, {data.get('width')}x{data.get('height')} (WxH), "
+            f"{data.get('n_test', '?')} test images; model widths: {widths or 'unknown'}")
+
+
+def _num(value, digits):
+    return None if value is None or (isinstance(value, float) and math.isnan(value)) else round(float(value), digits)
+
+
+def _fmt(value, digits, signed=False, na=MISSING):
+    if value is None:
+        return na
+    text = f"{value:+.{digits}f}" if signed else f"{value:.{digits}f}"
+    # The paper writes an unchanged value as "0.0", without a sign.
+    return text[1:] if text[0] in "+-" and float(text) == 0 else text
+
+
+def _header(name: str) -> str:
+    return CLASS_HEADERS.get(name, name.capitalize())
+
+
+_TEXT_COLUMNS = ("numbers", "Method", "Sup.", "Self.", "Test")
+
+
+def _markdown(frame: pd.DataFrame) -> str:
+    # disable_numparse keeps "+0.3" and "0.0" as written (tabulate would reformat numbers); numbers right-aligned.
+    align = ["left" if c in _TEXT_COLUMNS else "right" for c in frame.columns]
+    return frame.to_markdown(index=False, disable_numparse=True, colalign=align)
+
+
+def _iou_rows(reports, exp, classes, published, sup, self_, test, digits=1):
+    """Four rows (ours/paper x baseline/delta) of Table I or II, as (csv rows, md rows)."""
+    metrics = reports.get(exp, {}).get("metrics")
+    keys = ["mean"] + list(classes)
+
+    def ours(model):
+        if metrics is None:
+            return {k: None for k in keys}
+        out = {"mean": metrics.get(f"{model}_miou")}
+        out.update({c: metrics.get(f"{model}_iou_{class_slug(c)}") for c in classes})
+        return out
+
+    base, boot = ours("sup"), ours("boot")
+    delta = {k: (boot[k] - base[k]) if base[k] is not None and boot[k] is not None else None for k in keys}
+    rows = (("ours", "none", "absolute", base), ("paper", "none", "absolute", published["baseline"]),
+            ("ours", self_, "delta", delta), ("paper", self_, "delta", published["delta"]))
+    csv_rows, md_rows = [], []
+    for source, boot_data, kind, values in rows:
+        head = {"numbers": source, "Sup.": sup, "Self.": boot_data, "Test": test}
+        csv_rows.append({**head, "kind": kind, **{_header(k): _num(values.get(k), digits) for k in keys}})
+        na = "n/a" if source == "paper" else MISSING
+        md_rows.append({**head, **{_header(k): _fmt(values.get(k), digits, signed=(kind == "delta"), na=na)
+                                   for k in keys}})
+    return csv_rows, md_rows
+
+
+def _made_from(reports, exps, paper_line):
+    lines = [describe_data(e, reports[e]["info"]) if e in reports else f"{e}: not evaluated (no metrics file)"
+             for e in exps]
+    return [f"ours — {line}" for line in lines] + [f"paper — {paper_line}"]
+
+
+def _iou_table(name, title, reports, experiments, classes, published, data_line, split=None) -> Table:
+    csv_rows, md_rows = [], []
+    for exp, (sup, self_, test) in experiments.items():
+        c, m = _iou_rows(reports, exp, classes, published[exp], sup, self_, test)
+        csv_rows += c
+        md_rows += m
+    frame = pd.DataFrame(csv_rows)
+    md = pd.DataFrame(md_rows)
+    if split is None:
+        markdown = _markdown(md)
+    else:
+        head = list(md.columns[:4])
+        markdown = _markdown(md[head + list(md.columns[4:4 + split])]) + "\n\n" + \
+            _markdown(md[head + list(md.columns[4 + split:])])
+    return Table(name, title, frame, markdown, _made_from(reports, list(experiments), data_line))
+
+
+def table1(reports: dict) -> Table:
+    """Table I: ScanNet 20-class IoU (%), sn->sn and sun->sn."""
+    return _iou_table("table1", "Table I — class IoU (%) on ScanNet", reports,
+                      {"sn2sn": ("sn", "sn", "sn"), "sun2sn": ("sun", "sn", "sn")}, SCANNET_20, paper.TABLE1,
+                      paper.PAPER_DATA["table1"], split=TABLE1_SPLIT)
+
+
+def table2(reports: dict) -> Table:
+    """Table II: the 11 Cityscapes classes' IoU (%), cs->cs and cs->k."""
+    return _iou_table("table2", "Table II — class IoU (%) on Cityscapes and KITTI", reports,
+                      {"cs2cs": ("cs", "cs", "cs"), "cs2k": ("cs", "k", "k")}, CITYSCAPES_11, paper.TABLE2,
+                      paper.PAPER_DATA["table2"])
+
+
+_TABLE3_ROWS = {"cs2k": (("sup", "cs", ""), ("self", "", "k"), ("boot", "cs", "k")),
+                "sn2sn": (("sup", "sn", ""), ("self", "", "sn"), ("boot", "sn", "sn"))}
+
+
+def table3(reports: dict) -> Table:
+    """Table III: depth metrics (Eigen protocol) of supervised, self-supervised and bootstrapped models."""
+    cols = paper.DEPTH_COLUMNS
+    csv_rows, md_rows = [], []
+
+    def add(method, source, sup, self_, values):
+        head = {"numbers": source, "Method": method, "Sup.": sup, "Self.": self_}
+        csv_rows.append({**head, **{DEPTH_HEADERS[c]: _num(values.get(c), 3) for c in cols}})
+        na = "n/a" if source == "paper" else MISSING
+        md_rows.append({**head, **{DEPTH_HEADERS[c]: _fmt(values.get(c), 2 if c == "scale" else 3, na=na)
+                                   for c in cols}})
+
+    for method, sup, self_, values in paper.TABLE3_OTHERS:
+        add(method, "paper", sup, self_, values)
+    for exp, rows in _TABLE3_ROWS.items():
+        report = reports.get(exp)
+        size = f"{report['info']['data']['width']}x{report['info']['data']['height']}" \
+            if report and report["info"].get("data") else "?"
+        for model, sup, self_ in rows:
+            metrics = report["metrics"] if report else {}
+            add(f"Ours ({size})", "ours", sup, self_, {c: metrics.get(f"{model}_{c}") for c in cols})
+            add(f"Paper ({paper.TABLE3_RESOLUTION[exp]})", "paper", sup, self_, paper.TABLE3[exp][model])
+    return Table("table3", "Table III — depth (Eigen protocol; median scaling per image)", pd.DataFrame(csv_rows),
+                 _markdown(pd.DataFrame(md_rows)), _made_from(reports, list(_TABLE3_ROWS), paper.PAPER_DATA["table3"]))
+
+
+def table4(reports: dict) -> Table:
+    """Table IV: ATE (mean ± std over 5-frame snippets) on KITTI odometry 09 and 10."""
+    csv_rows, md_rows = [], []
+
+    def add(method, source, values):
+        csv_rows.append({"numbers": source, "Method": method,
+                         **{f"Seq. {s} {stat}": _num(values[s][i], 4) if values[s] else None
+                            for s in ("09", "10") for i, stat in enumerate(("mean", "std"))}})
+        md_rows.append({"numbers": source, "Method": method,
+                        **{f"Seq. {s}": f"{values[s][0]:.3f} ± {values[s][1]:.3f}" if values[s] else MISSING
+                           for s in ("09", "10")}})
+
+    for method, values in paper.TABLE4.items():
+        add(method, "paper", values)
+    metrics = reports.get("cs2k", {}).get("metrics", {})
+    for model, label in (("boot", "Ours, bootstrapped (cs→k)"), ("self", "Ours, self-supervised only (k)")):
+        values = {}
+        for seq in ("09", "10"):
+            mean, std = metrics.get(f"{model}_ate{seq}_mean"), metrics.get(f"{model}_ate{seq}_std")
+            values[seq] = (mean, std) if mean is not None and std is not None else None
+        add(label, "ours", values)
+    sequences = reports.get("cs2k", {}).get("info", {}).get("odometry", {}).get("sequences", {})
+    frames = ", ".join(f"seq. {seq}: {v['frames']} frames" for seq, v in sorted(sequences.items()))
+    note = ("ours: PoseNet sees 3 frames, 5-frame snippets chain windows (0,1,2) and (2,3,4); "
+            "SfMLearner's net sees the 5 frames at once" + (f"; {frames}" if frames else ""))
+    return Table("table4", "Table IV — ego-motion ATE on KITTI odometry (5-frame snippets)", pd.DataFrame(csv_rows),
+                 _markdown(pd.DataFrame(md_rows)),
+                 _made_from(reports, ["cs2k"], paper.PAPER_DATA["table4"]) + [note])
+
+
+def build_tables(reports: dict) -> list[Table]:
+    """All four tables from loaded reports (see load_reports)."""
+    return [table1(reports), table2(reports), table3(reports), table4(reports)]
+
+
+def table_markdown(table: Table) -> str:
+    """A table's Markdown section: title, the table, and its made-from lines."""
+    lines = "\n".join(f"- {line}" for line in table.made_from)
+    return f"### {table.title}\n\n{table.markdown}\n\nMade from:\n{lines}\n"
+
+
+def write_tables(tables: list[Table], out_dir: str | Path) -> list[Path]:
+    """Write <name>.csv and <name>.md for each table (atomic renames); returns the paths written."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    for table in tables:
+        for suffix, text in ((".csv", table.frame.to_csv(index=False)), (".md", table_markdown(table))):
+            path = out_dir / f"{table.name}{suffix}"
+            _atomic_write(path, text)
+            written.append(path)
+    return written
+
+
+def readme(tables: list[Table], figures: list[tuple[str, str]]) -> str:
+    """reports/README.md: the four tables and the figures (caption, path relative to the README) on one page."""
+    parts = ["# Results: the paper's Tables I–IV and figures", "",
+             "Regenerated by `dvc repro` (stage `tabulate`) from `reports/metrics/*.json` and "
+             "`reports/eval/*/info.json`. Rows whose *numbers* column says **paper** are the published numbers "
+             "of Zhang & Leonard (IROS 2021); rows saying **ours** are this run's. Bootstrapped rows of Tables I "
+             "and II are signed changes over the baseline row above them. Check each table's *Made from* lines: "
+             "numbers from synthetic stand-ins or narrow models are not comparable to the paper's.", ""]
+    parts += [table_markdown(t) for t in tables]
+    if figures:
+        parts += ["## Figures", ""]
+        parts += [f"**{caption}**\n\n![{caption}]({path})\n" for caption, path in figures]
+    return "\n".join(parts)
+
+
+def figure_links(reports: dict, readme_path: str | Path, training_dir: str | Path | None = None
+                 ) -> list[tuple[str, str]]:
+    """(caption, path relative to the README) of each experiment's figures (from info.json) and of the
+    training curves <training_dir>/<stage>.png of its stages that exist."""
+    base = Path(readme_path).resolve().parent
+    links = []
+    for exp, report in reports.items():
+        for fig in report["info"].get("figures", []):
+            links.append((f"{exp}: {fig['caption']}", os.path.relpath(Path(fig["path"]).resolve(), base)))
+    if training_dir is not None:
+        for png in sorted(Path(training_dir).glob("*.png")):
+            links.append((f"training curves: {png.stem}", os.path.relpath(png.resolve(), base)))
+    return links
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)

@@ -1,0 +1,260 @@
+"""Stage 2, bootstrapped self-supervised training (paper §III-C/D), its frozen teacher, and the
+self-supervised-only ablation (Table III).
+
+- Student: depth and segmentation networks start from the supervised weights; the ego-motion network starts
+  fresh. All three train together on unlabeled 3-frame snippets with the seven losses of
+  `bss.losses.snippet_loss` (L_sc's geometry is detached inside the loss, so it trains segmentation only).
+- AdapNet++ dropout is off (§III-D); BatchNorm layers of the student stay in train mode (batch statistics,
+  running averages updated on the new snippets), as in stage 1.
+- Teacher: copies of the supervised networks, frozen (eval mode: running BatchNorm statistics, no dropout;
+  requires_grad off; run under torch.no_grad). Its predictions are computed on the fly, not precomputed:
+  the snippets are randomly scaled and cropped anew every epoch (seeded by (seed, epoch, index)), the priors
+  compare student and teacher on the *same* augmented crop, and a network is not equivariant to scaling and
+  cropping, so predictions on the unaugmented frames cannot be reused exactly. Precomputing every (epoch,
+  index) crop would cost the same forward passes plus storage.
+- Ablation (`selfsup`): depth + ego-motion from scratch, no segmentation and no teacher: only L_pho, L_SSIM,
+  L_sm and L_om (snippet_loss skips the rest when probs / teacher outputs are None).
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+import torch
+from torch import nn
+
+from bss.config import LossWeights, ModelsConfig, NetConfig, ScheduleConfig
+from bss.data.snippets import MANIFEST, SnippetDataset, read_manifest
+from bss.losses import SnippetTerms, snippet_loss
+from bss.nets import build_model, load_model, save_model
+from bss.train.loop import (
+    TrainResult,
+    close_runtime,
+    config_fingerprint,
+    finish_state,
+    state_dir_for,
+    file_record,
+    file_sha256,
+    init_runtime,
+    train,
+    write_json,
+)
+
+TEACHER_FILES = {"depth": "teacher_depth.pt", "seg": "teacher_seg.pt"}
+STUDENT_FILES = {"depth": "depth.pt", "seg": "seg.pt"}
+TEACHER_JSON = "teacher.json"
+SELFSUP_TERMS = ("photometric", "ssim", "smoothness", "outlier")
+
+
+def freeze(model: nn.Module) -> nn.Module:
+    """Make `model` a teacher in place: eval mode (running BN statistics, no dropout), no gradients."""
+    model.eval()
+    if hasattr(model, "set_dropout"):
+        model.set_dropout(False)
+    return model.requires_grad_(False)
+
+
+def teacher_record(checkpoint_dir: Path) -> dict[str, Any]:
+    """teacher.json's content: the source checkpoints with their sha256, and how the teacher is used."""
+    return {
+        "source": {name: file_record(checkpoint_dir / file) for name, file in STUDENT_FILES.items()},
+        "mode": "eval", "dropout": False, "requires_grad": False,
+        "predictions": "computed on the fly under torch.no_grad on each augmented batch (not precomputed: "
+                       "augmentation is random per epoch and the networks are not scale/crop equivariant)",
+    }
+
+
+def check_teacher_source(teacher_dir: Path, init_dir: Path) -> None:
+    """Raise ValueError unless the student's init checkpoints are the ones the teacher was frozen from."""
+    path = teacher_dir / TEACHER_JSON
+    if not path.is_file():
+        raise ValueError(f"{path}: missing; --teacher must be a freeze stage's output (stages/freeze.py)")
+    source = json.loads(path.read_text())["source"]
+    for name, file in STUDENT_FILES.items():
+        got = file_sha256(init_dir / file)
+        if got != source[name]["sha256"]:
+            raise ValueError(f"{init_dir / file} (sha256 {got[:12]}) is not the checkpoint the teacher in "
+                             f"{teacher_dir} was frozen from ({source[name]['path']}, sha256 "
+                             f"{source[name]['sha256'][:12]}); pass the matching --init and --teacher")
+
+
+def _per_frame(x: torch.Tensor, b: int) -> torch.Tensor:
+    """(B*3, ...) -> (B, 3, ...)."""
+    return x.unflatten(0, (b, 3))
+
+
+def predict(depth_net: nn.Module, seg_net: nn.Module | None, frames: torch.Tensor):
+    """Depth, outlier mask and (optionally) softmax of every frame, one batched forward per network.
+
+    frames: (B, 3, 3, H, W) -> disp, mask: lists over 4 scales of (B, 3, 1, Hs, Ws); probs: list over 3 seg
+    scales of (B, 3, C, Hs, Ws), or None without `seg_net`.
+    """
+    b = frames.shape[0]
+    flat = frames.flatten(0, 1)  # one call per network: DDP expects one forward per backward
+    out = depth_net(flat)
+    disp = [_per_frame(d, b) for d in out.disps]
+    mask = [_per_frame(m, b) for m in out.masks]
+    probs = None if seg_net is None else [_per_frame(torch.softmax(z, dim=1), b) for z in seg_net(flat)]
+    return disp, mask, probs
+
+
+@dataclass
+class BootstrapLoss:
+    """The training loop's loss for stage 2 (teachers given) or the ablation (no seg net, no teachers).
+
+    nets: {"depth", "pose"[, "seg"]}; batch: SnippetDataset items of 3-frame snippets, images (B, 3, 3, H, W)
+    and K (B, 3, 3). Returns snippet_loss's (total, terms) with `weights` (a LossWeights).
+    """
+
+    weights: Any
+    teacher_depth: nn.Module | None = None
+    teacher_seg: nn.Module | None = None
+
+    def __call__(self, nets: Mapping[str, nn.Module], batch: dict) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        frames = batch["images"]
+        if frames.dim() != 5 or frames.shape[1:3] != (3, 3):
+            raise ValueError(f"images: expected 3-frame snippets (B, 3, 3, H, W), got {tuple(frames.shape)}")
+        disp, mask, probs = predict(nets["depth"], nets.get("seg"), frames)
+        teacher_disp = teacher_probs = None
+        if self.teacher_depth is not None:
+            with torch.no_grad():
+                teacher_disp, _, teacher_probs = predict(self.teacher_depth, self.teacher_seg, frames)
+        terms = SnippetTerms(images=frames, K=batch["K"], disp=disp, mask=mask, poses=nets["pose"](frames),
+                             probs=probs, teacher_disp=teacher_disp, teacher_probs=teacher_probs)
+        return snippet_loss(terms, self.weights)
+
+
+def freeze_checkpoint(checkpoint_dir: str | Path, out_dir: str | Path, dataset: str) -> dict[str, Any]:
+    """Stage freeze_<dataset>: the supervised checkpoint as the teacher (weights only) + teacher.json.
+
+    Writes <out>/teacher_depth.pt, <out>/teacher_seg.pt (bss.nets checkpoints) and <out>/teacher.json (the
+    sha256 of each source checkpoint, eval mode, dropout off); returns the teacher.json record.
+    """
+    checkpoint_dir, out_dir = Path(checkpoint_dir), Path(out_dir)
+    record = {"dataset": dataset, **teacher_record(checkpoint_dir)}
+    for name, arch in (("depth", "dispnet"), ("seg", "adapnet")):
+        model, meta = load_model(checkpoint_dir / STUDENT_FILES[name], arch)
+        trained_on = meta["extra"].get("dataset")
+        if trained_on is not None and trained_on != dataset:
+            raise ValueError(f"{checkpoint_dir / STUDENT_FILES[name]}: trained on {trained_on!r}, not on "
+                             f"{dataset!r}; pass --checkpoint models/supervise_{dataset}")
+        extra = {**meta["extra"], "teacher_of": record["source"][name]}
+        # Weights only: eval mode and frozen gradients are not part of a state dict; run_bootstrap applies
+        # `freeze` to the teacher it loads, as teacher.json records.
+        save_model(out_dir / TEACHER_FILES[name], model, arch, meta["cfg"], extra)
+    write_json(out_dir / TEACHER_JSON, record)
+    return record
+
+
+def _schedule_kwargs(schedule: ScheduleConfig) -> dict[str, Any]:
+    return {"steps": schedule.steps, "batch_size": schedule.batch_size, "lr": schedule.lr,
+            "checkpoint_every": schedule.checkpoint_every, "log_every": schedule.log_every,
+            "workers": schedule.workers}
+
+
+def _snippets(data_dir: Path, schedule: ScheduleConfig, seed: int) -> SnippetDataset:
+    data = SnippetDataset(data_dir, "snippets", augment=True, scale_max=schedule.scale_max, seed=seed)
+    frames = data[0]["images"].shape[0]
+    if frames != 3:
+        raise ValueError(f"{data_dir}: split 'snippets' holds {frames}-frame snippets; this stage needs 3")
+    return data
+
+
+def _common_config(stage: str, exp: str, data_dir: Path, schedule: ScheduleConfig, weights: LossWeights,
+                   seed: int, world_size: int) -> dict[str, Any]:
+    return {"stage": stage, "experiment": exp, "data": str(data_dir),
+            "data_manifest_sha256": file_sha256(data_dir / MANIFEST), "weights": weights.as_dict(),
+            "schedule": dataclasses.asdict(schedule), "seed": seed, "world_size": world_size,
+            "optimizer": "Adam", "batchnorm": "student in train mode"}
+
+
+def run_bootstrap(*, exp: str, data_dir: str | Path, init_dir: str | Path, teacher_dir: str | Path,
+                  out_dir: str | Path, live_dir: str | Path | None, schedule: ScheduleConfig,
+                  models: ModelsConfig, weights: LossWeights, num_classes: int, seed: int, device: str = "auto",
+                  progress: bool = True) -> TrainResult:
+    """Stage bootstrap_<exp>: student from `init_dir`, teacher from `teacher_dir`, fresh pose net, trained on
+    the "snippets" split of `data_dir` with all seven losses weighted by `weights` (paper §III-C/D).
+
+    Writes <out>/depth.pt, seg.pt, pose.pt, config.json (resume state in <out>.state/ until the run completes); dvclive curves under `live_dir`.
+    """
+    data_dir, init_dir, teacher_dir, out_dir = map(Path, (data_dir, init_dir, teacher_dir, out_dir))
+    check_teacher_source(teacher_dir, init_dir)
+    depth_cfg = {"width": models.dispnet.width}
+    seg_cfg = {"num_classes": num_classes, "width": models.adapnet.width, "dropout": models.adapnet.dropout}
+    pose_cfg = {"width": models.posenet.width}
+    depth, _ = load_model(init_dir / STUDENT_FILES["depth"], "dispnet", depth_cfg)
+    seg, seg_meta = load_model(init_dir / STUDENT_FILES["seg"], "adapnet", seg_cfg)
+    teacher_depth = freeze(load_model(teacher_dir / TEACHER_FILES["depth"], "dispnet", depth_cfg)[0])
+    teacher_seg = freeze(load_model(teacher_dir / TEACHER_FILES["seg"], "adapnet", seg_cfg)[0])
+    seg.set_dropout(False)  # paper §III-D: S must be at its best inside L_sc
+    data = _snippets(data_dir, schedule, seed)
+    runtime = init_runtime(device)
+    try:
+        torch.manual_seed(seed)
+        pose = build_model("posenet", **pose_cfg)
+        teacher_depth.to(runtime.device)
+        teacher_seg.to(runtime.device)
+        config = {
+            **_common_config(f"bootstrap_{exp}", exp, data_dir, schedule, weights, seed, runtime.world_size),
+            "models": {"dispnet": depth_cfg, "adapnet": seg_cfg, "posenet": pose_cfg},
+            "init": {name: file_record(init_dir / f) for name, f in STUDENT_FILES.items()},
+            "teacher": json.loads((teacher_dir / TEACHER_JSON).read_text()),
+            "dropout": "off in the student (AdapNet++ set_dropout(False))",
+        }
+        if runtime.is_main:
+            write_json(out_dir / "config.json", {**config, "device": runtime.device.type})
+        result = train({"depth": depth, "seg": seg, "pose": pose}, BootstrapLoss(weights, teacher_depth, teacher_seg),
+                       data, **_schedule_kwargs(schedule), seed=seed, state_dir=state_dir_for(out_dir),
+                       live_dir=live_dir, runtime=runtime, fingerprint=config_fingerprint(config),
+                       desc=f"bootstrap_{exp}", progress=progress)
+        if runtime.is_main:
+            extra = {"stage": f"bootstrap_{exp}", "experiment": exp, "steps": schedule.steps}
+            save_model(out_dir / "depth.pt", depth, "dispnet", depth_cfg, extra)
+            save_model(out_dir / "seg.pt", seg, "adapnet", seg_cfg,
+                       {**extra, "classes": seg_meta["extra"].get("classes")})
+            save_model(out_dir / "pose.pt", pose, "posenet", pose_cfg, extra)
+            finish_state(state_dir_for(out_dir))
+        return result
+    finally:
+        close_runtime(runtime)
+
+
+def run_selfsup(*, exp: str, data_dir: str | Path, out_dir: str | Path, live_dir: str | Path | None,
+                schedule: ScheduleConfig, dispnet: NetConfig, posenet: NetConfig, weights: LossWeights, seed: int,
+                device: str = "auto", progress: bool = True) -> TrainResult:
+    """Stage selfsup_<ds> (Table III ablation): depth + pose from scratch on the "snippets" split with
+    L_pho, L_SSIM, L_sm, L_om only (no segmentation, no teacher: snippet_loss computes no other term),
+    `schedule` and `weights` being the bootstrapped run's (Params.resolved_weights(exp, only=SELFSUP_TERMS)).
+
+    Writes <out>/depth.pt, pose.pt, config.json (resume state in <out>.state/ until the run completes); dvclive curves under `live_dir`.
+    """
+    data_dir, out_dir = Path(data_dir), Path(out_dir)
+    data = _snippets(data_dir, schedule, seed)
+    name = f"selfsup_{read_manifest(data_dir)['dataset']}"
+    runtime = init_runtime(device)
+    try:
+        torch.manual_seed(seed)
+        depth_cfg, pose_cfg = {"width": dispnet.width}, {"width": posenet.width}
+        depth = build_model("dispnet", **depth_cfg, init=dispnet.init)
+        pose = build_model("posenet", **pose_cfg)
+        config = {
+            **_common_config(name, exp, data_dir, schedule, weights, seed, runtime.world_size),
+            "models": {"dispnet": depth_cfg, "posenet": pose_cfg},
+            "init": {"dispnet": file_record(dispnet.init)},
+        }
+        if runtime.is_main:
+            write_json(out_dir / "config.json", {**config, "device": runtime.device.type})
+        result = train({"depth": depth, "pose": pose}, BootstrapLoss(weights), data, **_schedule_kwargs(schedule),
+                       seed=seed, state_dir=state_dir_for(out_dir), live_dir=live_dir, runtime=runtime,
+                       fingerprint=config_fingerprint(config), desc=name, progress=progress)
+        if runtime.is_main:
+            extra = {"stage": name, "experiment": exp, "steps": schedule.steps}
+            save_model(out_dir / "depth.pt", depth, "dispnet", depth_cfg, extra)
+            save_model(out_dir / "pose.pt", pose, "posenet", pose_cfg, extra)
+            finish_state(state_dir_for(out_dir))
+        return result
+    finally:
+        close_runtime(runtime)

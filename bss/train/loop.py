@@ -1,0 +1,375 @@
+"""The training loop every stage shares: device, DDP, seeded data order, checkpoint/resume, NaN guard,
+progress bar and dvclive logging.
+
+Reproducibility rests on one rule: everything random in step k is a function of (seed, k, rank). The batch
+of step k is positions [k*B, (k+1)*B) of an endless stream of per-epoch permutations seeded by (seed, epoch);
+the dataset's augmentation is seeded by (seed, epoch, index) (`SnippetDataset.set_epoch`); torch's global RNG
+(dropout) is reseeded from (seed, k, rank) before each step. A checkpoint therefore needs only the weights,
+the optimizer state and the step, and a resumed run repeats the uninterrupted one bit for bit on CPU.
+
+Under `torchrun --nproc_per_node N` every rank takes its contiguous share B/N of the same global batch and
+DistributedDataParallel averages the gradients, which equals the single-process gradient of the global
+batch's mean loss (up to float summation order, and up to BatchNorm, whose batch statistics are per rank).
+"""
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import os
+import shutil
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Mapping
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch import nn
+from torch.nn.parallel import DistributedDataParallel
+from torch.utils.data import DataLoader, Dataset, Sampler
+from tqdm import tqdm
+
+LossFn = Callable[[Mapping[str, nn.Module], dict], tuple[torch.Tensor, Mapping[str, torch.Tensor]]]
+CHECKPOINT = "last.pt"
+
+
+class NonFiniteLossError(RuntimeError):
+    """A loss term became NaN or infinite; the message names the term, the step and the kept checkpoint."""
+
+
+@dataclass(frozen=True)
+class Runtime:
+    """Where this process trains: its device and its place among the torchrun ranks (1 rank without DDP)."""
+
+    device: torch.device
+    rank: int = 0
+    world_size: int = 1
+
+    @property
+    def is_main(self) -> bool:
+        return self.rank == 0
+
+    @property
+    def distributed(self) -> bool:
+        return self.world_size > 1
+
+
+def is_main_process() -> bool:
+    """True outside torchrun and on its rank 0: the one process that writes reports."""
+    return int(os.environ.get("RANK", "0")) == 0
+
+
+def resolve_device(name: str) -> torch.device:
+    """'auto' -> CUDA when present, else CPU; 'cpu' / 'cuda' as given (a clear error if CUDA is missing)."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise RuntimeError("device: cuda was requested in params but torch sees no CUDA device")
+    if name not in ("cpu", "cuda"):
+        raise ValueError(f"device: expected 'auto', 'cpu' or 'cuda', got {name!r}")
+    return torch.device(name)
+
+
+def init_runtime(device: str = "auto") -> Runtime:
+    """Set up the device, and the process group when launched by torchrun (gloo on CPU, nccl on CUDA)."""
+    world_size = int(os.environ.get("WORLD_SIZE", "1"))
+    dev = resolve_device(device)
+    if world_size == 1:
+        return Runtime(dev)
+    rank, local_rank = int(os.environ["RANK"]), int(os.environ.get("LOCAL_RANK", "0"))
+    if dev.type == "cuda":
+        dev = torch.device("cuda", local_rank)
+        torch.cuda.set_device(dev)
+    if not dist.is_initialized():
+        dist.init_process_group("nccl" if dev.type == "cuda" else "gloo")
+    return Runtime(dev, rank=rank, world_size=world_size)
+
+
+def close_runtime(runtime: Runtime) -> None:
+    """Tear down the process group that `init_runtime` created (no-op for one process)."""
+    if runtime.distributed and dist.is_initialized():
+        dist.destroy_process_group()
+
+
+def set_cpu_threads(workers: int) -> int:
+    """Give each process the cores left after its DataLoader workers, shared among the local ranks.
+
+    Torch's default (every core) oversubscribes once a worker or another rank runs beside it, and on a small
+    machine that is costly: OpenMP threads spin-wait for a descheduled sibling (measured on 2 cores: up to
+    10x slower steps, while a second thread gains < 15% at the default sizes). An explicit OMP_NUM_THREADS
+    (torchrun sets 1) is respected. Returns the thread count in use.
+    """
+    if "OMP_NUM_THREADS" not in os.environ:
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        local_world = int(os.environ.get("LOCAL_WORLD_SIZE", "1"))
+        torch.set_num_threads(max(1, cores // local_world - workers))
+    return torch.get_num_threads()
+
+
+def step_seed(seed: int, step: int, rank: int = 0) -> int:
+    """The torch RNG seed of one step on one rank: a hash of (seed, step, rank)."""
+    return int(np.random.SeedSequence([seed, step, rank]).generate_state(1)[0])
+
+
+class StepSampler(Sampler):
+    """Batch sampler: for steps start..steps-1, this rank's share of the global batch as (epoch, index) keys.
+
+    Global position p = step * batch_size + j lies in epoch p // n at slot p % n of that epoch's permutation
+    (seeded by (seed, epoch)), so the order depends on nothing but the seed and the step.
+    """
+
+    def __init__(self, num_items: int, batch_size: int, seed: int, steps: int, start: int = 0,
+                 rank: int = 0, world_size: int = 1):
+        if num_items < 1:
+            raise ValueError("StepSampler: the dataset is empty")
+        if batch_size % world_size:
+            raise ValueError(f"batch_size {batch_size} must be divisible by the number of processes {world_size}")
+        self.n, self.batch_size, self.seed = num_items, batch_size, seed
+        self.steps, self.start, self.rank, self.world_size = steps, start, rank, world_size
+        self._perms: dict[int, np.ndarray] = {}
+
+    def _perm(self, epoch: int) -> np.ndarray:
+        if epoch not in self._perms:
+            self._perms = {epoch: np.random.default_rng([self.seed, epoch]).permutation(self.n)}
+        return self._perms[epoch]
+
+    def global_batch(self, step: int) -> list[tuple[int, int]]:
+        """All B (epoch, index) keys of one step, in rank order."""
+        keys = []
+        for p in range(step * self.batch_size, (step + 1) * self.batch_size):
+            epoch = p // self.n
+            keys.append((epoch, int(self._perm(epoch)[p % self.n])))
+        return keys
+
+    def __iter__(self):
+        share = self.batch_size // self.world_size
+        for step in range(self.start, self.steps):
+            yield self.global_batch(step)[self.rank * share:(self.rank + 1) * share]
+
+    def __len__(self) -> int:
+        return self.steps - self.start
+
+
+class EpochIndexed(Dataset):
+    """Dataset view keyed by (epoch, index): sets the epoch (augmentation seed) before reading the item."""
+
+    def __init__(self, dataset: Dataset):
+        self.dataset = dataset
+
+    def __len__(self) -> int:
+        return len(self.dataset)
+
+    def __getitem__(self, key: tuple[int, int]):
+        epoch, index = key
+        if hasattr(self.dataset, "set_epoch"):
+            self.dataset.set_epoch(epoch)
+        return self.dataset[index]
+
+
+@dataclass
+class TrainResult:
+    """What a finished run reports: steps done, where it resumed from, the last logged means, speed."""
+
+    steps: int
+    resumed_from: int
+    last_terms: dict[str, float] = field(default_factory=dict)
+    seconds: float = 0.0
+    steps_per_s: float = float("nan")
+
+
+def state_dir_for(out_dir: str | Path) -> Path:
+    """Where a stage keeps its resume state: beside its output folder, not in it, because `dvc repro`
+    deletes a stage's outputs before running it and a killed run must still find its last checkpoint."""
+    out_dir = Path(out_dir)
+    return out_dir.with_name(out_dir.name + ".state")
+
+
+def finish_state(state_dir: str | Path) -> None:
+    """Drop the resume state of a run that completed (its weights are the stage's output now)."""
+    shutil.rmtree(state_dir, ignore_errors=True)
+
+
+def config_fingerprint(config: Mapping) -> str:
+    """sha256 of a run's resolved config (JSON, sorted keys): the resume fingerprint of `train`."""
+    return hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def file_sha256(path: str | Path) -> str:
+    """Hex sha256 of a file's bytes (names the exact checkpoint or init file a run started from)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def file_record(path: str | Path | None) -> dict[str, str] | None:
+    """{"path", "sha256"} of an input file for config.json (None stays None: no such input)."""
+    return None if path is None else {"path": str(path), "sha256": file_sha256(path)}
+
+
+def write_json(path: str | Path, obj: Mapping) -> None:
+    """Write `obj` as indented JSON to `path` atomically (temporary file, then rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=str) + "\n")
+    os.replace(tmp, path)
+
+
+def _to_device(batch, device: torch.device):
+    if isinstance(batch, torch.Tensor):
+        return batch.to(device, non_blocking=True)
+    if isinstance(batch, Mapping):
+        return {k: _to_device(v, device) for k, v in batch.items()}
+    if isinstance(batch, (list, tuple)):
+        return type(batch)(_to_device(v, device) for v in batch)
+    return batch
+
+
+def _save_atomic(obj, path: Path) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def _truncate_live(live_dir: Path, last_step: int) -> None:
+    """Drop dvclive rows logged after `last_step` (by a run killed after its last checkpoint)."""
+    for tsv in (live_dir / "plots" / "metrics").rglob("*.tsv"):
+        with open(tsv, newline="") as f:
+            rows = list(csv.reader(f, delimiter="\t"))
+        if not rows:
+            continue
+        col = rows[0].index("step")
+        kept = [rows[0]] + [r for r in rows[1:] if int(r[col]) <= last_step]
+        with open(tsv, "w", newline="") as f:
+            csv.writer(f, delimiter="\t", lineterminator=os.linesep).writerows(kept)
+
+
+def _open_live(live_dir: Path | None, resume_step: int):
+    if live_dir is None:
+        return None
+    from dvclive import Live  # imported here: dvclive pulls in DVC, which only the main rank needs
+
+    if resume_step > 0:
+        _truncate_live(live_dir, resume_step)
+    # save_dvc_exp=False: a stage must not create git/DVC experiments as a side effect.
+    return Live(str(live_dir), resume=resume_step > 0, dvcyaml=False, save_dvc_exp=False)
+
+
+def train(models: Mapping[str, nn.Module], loss_fn: LossFn, dataset: Dataset, *, steps: int, batch_size: int,
+          lr: float, seed: int, state_dir: str | Path, checkpoint_every: int, log_every: int,
+          live_dir: str | Path | None = None, workers: int = 0, runtime: Runtime | None = None,
+          fingerprint: str = "", desc: str = "train", progress: bool = True) -> TrainResult:
+    """Train `models` (in place) with Adam for `steps` steps of global batch `batch_size`.
+
+    loss_fn(nets, batch) -> (total, terms): `nets` are the models (DDP-wrapped under torchrun), `batch` the
+    collated items on the device; terms are unweighted scalars, logged by name. Modes (train/eval) are left
+    as the caller set them. Resumes from `<state_dir>/last.pt` when its fingerprint matches (a state from
+    other settings is discarded); checkpoints every `checkpoint_every` steps and at the end.
+    """
+    runtime = runtime or Runtime(resolve_device("auto"))
+    state_dir = Path(state_dir)
+    state_dir.mkdir(parents=True, exist_ok=True)
+    ckpt_path = state_dir / CHECKPOINT
+    if runtime.device.type == "cpu":
+        set_cpu_threads(workers)
+    for m in models.values():
+        m.to(runtime.device)
+    params = [p for m in models.values() for p in m.parameters() if p.requires_grad]
+    # fused: one kernel for all parameters; on CPU about 4x faster than the per-tensor loop at these sizes.
+    optimizer = torch.optim.Adam(params, lr=lr, fused=True)
+
+    start = 0
+    if ckpt_path.exists():
+        state = torch.load(ckpt_path, map_location=runtime.device, weights_only=True)
+        if state["fingerprint"] == fingerprint:
+            for name, m in models.items():
+                m.load_state_dict(state["models"][name])
+            optimizer.load_state_dict(state["optimizer"])
+            start = int(state["step"])
+        elif runtime.is_main:
+            print(f"{ckpt_path}: saved by a run with other settings; starting from step 0", file=sys.stderr)
+
+    if runtime.distributed:
+        # find_unused_parameters: some stages leave a head untrained (e.g. the outlier mask when supervised).
+        nets = {k: DistributedDataParallel(m, find_unused_parameters=True) if any(p.requires_grad for p in
+                m.parameters()) else m for k, m in models.items()}
+    else:
+        nets = dict(models)
+
+    sampler = StepSampler(len(dataset), batch_size, seed, steps, start, runtime.rank, runtime.world_size)
+    loader = DataLoader(EpochIndexed(dataset), batch_sampler=sampler, num_workers=workers,
+                        pin_memory=runtime.device.type == "cuda")
+    live = _open_live(Path(live_dir), start) if live_dir is not None and runtime.is_main else None
+    bar = tqdm(total=steps, initial=start, desc=desc, disable=not (progress and runtime.is_main),
+               dynamic_ncols=True, mininterval=1.0)
+    result = TrainResult(steps=steps, resumed_from=start)
+    names: list[str] = []
+    buffer: list[torch.Tensor] = []  # per-step [total, *terms], kept on the device until the next sync
+    last_good = start if ckpt_path.exists() and start > 0 else None
+    t0 = time.perf_counter()
+
+    def flush(done: int) -> None:
+        """One host sync per log interval: average over ranks, check finiteness, log, update the bar."""
+        values = torch.stack(buffer)
+        buffer.clear()
+        if runtime.distributed:
+            dist.all_reduce(values)
+            values /= runtime.world_size
+        values = values.cpu().double()
+        bad = ~torch.isfinite(values)
+        if bad.any():
+            row = int(bad.any(dim=1).nonzero()[0])
+            cols = bad[row].nonzero().flatten().tolist()
+            col = next((c for c in cols if c > 0), 0)  # name the term, not the weighted total, when one is bad
+            term = names[col] if col > 0 else "total (weighted sum)"
+            kept = f"{ckpt_path} (step {last_good})" if last_good else "none written yet"
+            raise NonFiniteLossError(
+                f"{desc}: loss term {term!r} became {values[row, col].item()} at step "
+                f"{done - len(values) + row + 1} of {steps}; training stopped; last good checkpoint: {kept}")
+        means = dict(zip(names, values.mean(dim=0).tolist()))
+        result.last_terms = means
+        if live is not None:
+            live.step = done
+            for name, value in means.items():
+                live.log_metric(name, value)
+            live.make_summary()
+        elapsed = time.perf_counter() - t0
+        bar.set_postfix(loss=f"{means['loss']:.4f}",
+                        **{"snippets/s": f"{(done - start) * batch_size / max(elapsed, 1e-9):.1f}"})
+
+    try:
+        for step, batch in zip(range(start, steps), loader):
+            torch.manual_seed(step_seed(seed, step, runtime.rank))
+            batch = _to_device(batch, runtime.device)
+            total, terms = loss_fn(nets, batch)
+            if not names:
+                names = ["loss", *terms]
+            optimizer.zero_grad(set_to_none=True)
+            total.backward()
+            optimizer.step()
+            buffer.append(torch.stack([total.detach().float()] + [
+                torch.as_tensor(terms[k], device=runtime.device).detach().float() for k in names[1:]]))
+            done = step + 1
+            bar.update(1)
+            checkpoint = done % checkpoint_every == 0 or done == steps
+            if checkpoint or done % log_every == 0:
+                flush(done)
+            if checkpoint:
+                if runtime.is_main:
+                    _save_atomic({"step": done, "fingerprint": fingerprint,
+                                  "models": {k: m.state_dict() for k, m in models.items()},
+                                  "optimizer": optimizer.state_dict()}, ckpt_path)
+                if runtime.distributed:
+                    dist.barrier()
+                last_good = done
+    finally:
+        bar.close()
+    result.seconds = time.perf_counter() - t0
+    if steps > start:
+        result.steps_per_s = (steps - start) / result.seconds
+    return result

@@ -1,0 +1,154 @@
+"""Stage 1, supervised training (paper §III-B): depth by L1 on inverse depth, segmentation by cross-entropy.
+
+Choices (the paper names the losses, not these details):
+- Depth: L1 between predicted and true *inverse* depth (the networks work in inverse depth, §III-D), at all
+  4 DispNet scales. Each scale's prediction is upsampled bilinearly to the label's resolution (as
+  monodepth2 does) rather than downsampling the labels, so pixels without a measurement (depth 0) are
+  masked exactly instead of being mixed into coarse labels. Per scale: the mean over measured pixels of the
+  batch; the scales are summed. The outlier-mask head gets no gradient here (the paper leaves it to stage 2).
+- Segmentation: cross-entropy with void (255) ignored, on the main output and the two auxiliary outputs
+  with the public AdapNet++ weights 1, 0.6 (1/4) and 0.5 (1/8) (`bss.nets.adapnet.LOSS_WEIGHTS`); auxiliary
+  logits are upsampled bilinearly to full resolution first, as the public code does. Each output's loss is the
+  mean over labelled pixels (the public code divides by all pixels; with void ignored this only rescales).
+- The two networks share no parameters, so their losses are simply added (Adam's per-parameter step makes a
+  relative weight nearly irrelevant).
+"""
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Mapping
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from bss.config import NetConfig, ScheduleConfig
+from bss.data.classes import CLASSES, VOID
+from bss.data.snippets import MANIFEST, SnippetDataset, read_manifest
+from bss.nets import build_model, save_model
+from bss.nets.adapnet import LOSS_WEIGHTS
+from bss.train.loop import (
+    TrainResult,
+    close_runtime,
+    config_fingerprint,
+    finish_state,
+    state_dir_for,
+    file_record,
+    file_sha256,
+    init_runtime,
+    train,
+    write_json,
+)
+
+TERMS = ("depth", "segmentation")
+
+
+def depth_l1_loss(disps: list[torch.Tensor], depth: torch.Tensor) -> torch.Tensor:
+    """Multi-scale L1 on inverse depth against measured depth (paper §III-B); 0 = no measurement.
+
+    Args:
+        disps: list of (B, 1, Hs, Ws) predicted inverse depth, finest first.
+        depth: (B, 1, H, W) measured depth in metres, 0 where there is none.
+    Returns:
+        scalar: sum over scales of the mean |disp - 1/depth| over measured pixels.
+    """
+    if depth.dim() != 4 or depth.shape[1] != 1:
+        raise ValueError(f"depth: expected shape (B, 1, H, W), got {tuple(depth.shape)}")
+    for s, d in enumerate(disps):
+        if d.dim() != 4 or d.shape[:2] != depth.shape[:2]:
+            raise ValueError(f"disps[{s}]: expected shape ({depth.shape[0]}, 1, Hs, Ws), got {tuple(d.shape)}")
+    valid = (depth > 0).float()
+    target = valid / depth.clamp_min(1e-6)  # 1/depth where measured, 0 elsewhere (masked out below)
+    count = valid.sum().clamp_min(1.0)  # a tensor, not .item(): no host sync in the training step
+    total = depth.new_zeros(())
+    for d in disps:
+        up = F.interpolate(d, size=depth.shape[-2:], mode="bilinear", align_corners=False)
+        total = total + ((up - target).abs() * valid).sum() / count
+    return total
+
+
+def segmentation_loss(logits: list[torch.Tensor], labels: torch.Tensor) -> torch.Tensor:
+    """Cross-entropy, void ignored, on the main and the two auxiliary outputs (AdapNet++'s 1, 0.6, 0.5).
+
+    Args:
+        logits: [(B, C, H, W), (B, C, H/4, W/4), (B, C, H/8, W/8)], main first.
+        labels: (B, H, W) long class indices, 255 = void.
+    Returns:
+        scalar: weighted sum over the outputs of the mean cross-entropy over labelled pixels.
+    """
+    if labels.dim() != 3:
+        raise ValueError(f"labels: expected shape (B, H, W), got {tuple(labels.shape)}")
+    if len(logits) != len(LOSS_WEIGHTS):
+        raise ValueError(f"logits: expected {len(LOSS_WEIGHTS)} outputs (main, 1/4, 1/8), got {len(logits)}")
+    # Sum / count instead of the default mean: a batch whose labels are all void gives 0, not NaN.
+    count = (labels != VOID).sum().clamp_min(1)
+    total = logits[0].new_zeros(())
+    for weight, out in zip(LOSS_WEIGHTS, logits):
+        if out.shape[-2:] != labels.shape[-2:]:
+            out = F.interpolate(out, size=labels.shape[-2:], mode="bilinear", align_corners=False)
+        total = total + weight * F.cross_entropy(out, labels, ignore_index=VOID, reduction="sum") / count
+    return total
+
+
+def supervised_loss(nets: Mapping[str, nn.Module], batch: dict) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """One supervised step's loss for the training loop: nets {"depth", "seg"}; batch of labeled frames.
+
+    batch: images (B, 1, 3, H, W), depth (B, 1, 1, H, W), labels (B, 1, H, W) (SnippetDataset items, T = 1).
+    """
+    images = batch["images"][:, 0]
+    depth = depth_l1_loss(list(nets["depth"](images).disps), batch["depth"][:, 0])
+    seg = segmentation_loss(nets["seg"](images), batch["labels"][:, 0])
+    return depth + seg, {"depth": depth, "segmentation": seg}
+
+
+def run(*, dataset: str, data_dir: str | Path, out_dir: str | Path, live_dir: str | Path | None,
+        schedule: ScheduleConfig, dispnet: NetConfig, adapnet: NetConfig, seed: int, device: str = "auto",
+        progress: bool = True) -> TrainResult:
+    """Stage supervise_<dataset>: train DispNet and AdapNet++ on the "train" split of `data_dir`.
+
+    Writes <out>/depth.pt, <out>/seg.pt (bss.nets checkpoints), <out>/config.json (resolved config) and
+    <out>.state/last.pt (resume state, removed once the run completes); dvclive curves of loss, depth, segmentation under `live_dir`.
+    """
+    data_dir, out_dir = Path(data_dir), Path(out_dir)
+    classes = list(read_manifest(data_dir)["classes"])
+    if dataset in CLASSES and classes != list(CLASSES[dataset]):
+        raise ValueError(f"{data_dir}: prepared with classes {classes}, but dataset {dataset!r} has "
+                         f"{list(CLASSES[dataset])}; pass the data prepared for {dataset}")
+    data = SnippetDataset(data_dir, "train", augment=True, scale_max=schedule.scale_max, seed=seed)
+    missing = [key for key in ("depth", "labels") if key not in data[0]]
+    if missing:
+        raise ValueError(f"{data_dir}: split 'train' has no {' and no '.join(missing)} at image size; the "
+                         f"supervised stage needs per-pixel depth and labels")
+    runtime = init_runtime(device)
+    try:
+        torch.manual_seed(seed)
+        depth_cfg = {"width": dispnet.width}
+        seg_cfg = {"num_classes": len(classes), "width": adapnet.width, "dropout": adapnet.dropout}
+        depth = build_model("dispnet", **depth_cfg, init=dispnet.init)
+        seg = build_model("adapnet", **seg_cfg, init=adapnet.init)
+        config = {
+            "stage": f"supervise_{dataset}", "dataset": dataset, "data": str(data_dir), "classes": classes,
+            "data_manifest_sha256": file_sha256(data_dir / MANIFEST),
+            "models": {"dispnet": depth_cfg, "adapnet": seg_cfg},
+            "init": {"dispnet": file_record(dispnet.init), "adapnet": file_record(adapnet.init)},
+            "schedule": dataclasses.asdict(schedule), "seed": seed, "world_size": runtime.world_size,
+            "losses": {"depth": "L1 on inverse depth, 4 scales upsampled to the label size, depth 0 masked",
+                       "segmentation": f"cross-entropy, void ignored, main + aux weights {list(LOSS_WEIGHTS)}"},
+            "optimizer": "Adam", "batchnorm": "train mode", "dropout": adapnet.dropout,
+        }
+        if runtime.is_main:
+            write_json(out_dir / "config.json", {**config, "device": runtime.device.type})
+        result = train({"depth": depth, "seg": seg}, supervised_loss, data, steps=schedule.steps,
+                       batch_size=schedule.batch_size, lr=schedule.lr, seed=seed, state_dir=state_dir_for(out_dir),
+                       checkpoint_every=schedule.checkpoint_every, log_every=schedule.log_every,
+                       live_dir=live_dir, workers=schedule.workers, runtime=runtime,
+                       fingerprint=config_fingerprint(config), desc=f"supervise_{dataset}", progress=progress)
+        if runtime.is_main:
+            extra = {"stage": f"supervise_{dataset}", "dataset": dataset, "steps": schedule.steps}
+            save_model(out_dir / "depth.pt", depth, "dispnet", depth_cfg, extra)
+            save_model(out_dir / "seg.pt", seg, "adapnet", seg_cfg, {**extra, "classes": classes})
+            finish_state(state_dir_for(out_dir))
+        return result
+    finally:
+        close_runtime(runtime)

@@ -1,0 +1,162 @@
+"""bss.train.loop on a toy regression: seeded data order, loss falls, exact resume (also after SIGKILL),
+NaN guard, dvclive logs."""
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from torch import nn
+from torch.utils.data import Dataset
+
+from bss.train.loop import NonFiniteLossError, StepSampler, train
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+class ToyData(Dataset):
+    """y = x·w + noise; `set_epoch` changes a per-item jitter, like SnippetDataset's augmentation."""
+
+    def __init__(self, n: int = 24):
+        g = torch.Generator().manual_seed(0)
+        self.x = torch.randn(n, 4, generator=g)
+        self.y = self.x @ torch.tensor([1.0, -2.0, 0.5, 3.0]) + 0.01 * torch.randn(n, generator=g)
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def __len__(self) -> int:
+        return len(self.x)
+
+    def __getitem__(self, i: int) -> dict:
+        jitter = torch.randn(4, generator=torch.Generator().manual_seed(1000 * self.epoch + i))
+        return {"x": self.x[i] + 0.01 * jitter, "y": self.y[i]}
+
+
+def toy_model() -> nn.Module:
+    torch.manual_seed(0)
+    # Dropout makes the result depend on torch's RNG, which resume must reproduce too.
+    return nn.Sequential(nn.Linear(4, 16), nn.ReLU(), nn.Dropout(0.2), nn.Linear(16, 1))
+
+
+def toy_loss(nets, batch):
+    error = nets["net"](batch["x"]).squeeze(1) - batch["y"]
+    mse = (error ** 2).mean()
+    return mse, {"mse": mse, "abs": error.abs().mean().detach()}
+
+
+def run(tmp: Path, loss=toy_loss, steps: int = 12, lr: float = 0.03, **kw):
+    model = toy_model()
+    result = train({"net": model}, loss, ToyData(), steps=steps, batch_size=4, lr=lr, seed=3,
+                   state_dir=tmp / "state", checkpoint_every=4, log_every=2, live_dir=tmp / "live",
+                   progress=False, **kw)
+    return model, result
+
+
+def same_weights(a: nn.Module, b: nn.Module) -> bool:
+    return all(torch.equal(x, y) for x, y in zip(a.state_dict().values(), b.state_dict().values()))
+
+
+def test_data_order_depends_only_on_seed_and_step_and_ranks_partition_the_batch():
+    s = StepSampler(10, 4, seed=1, steps=10)
+    again = StepSampler(10, 4, seed=1, steps=10, start=3)
+    assert list(s)[3:] == list(again)
+    first_epoch = [k for step in range(3) for k in s.global_batch(step)][:10]
+    assert sorted(i for _, i in first_epoch) == list(range(10)) and {e for e, _ in first_epoch} == {0}
+    ranks = [list(StepSampler(10, 4, seed=1, steps=10, rank=r, world_size=2)) for r in range(2)]
+    assert [a + b for a, b in zip(*ranks)] == list(s)
+    with pytest.raises(ValueError, match="divisible"):
+        StepSampler(10, 3, seed=1, steps=2, world_size=2)
+
+
+def test_loss_falls_and_every_term_is_logged(tmp_path):
+    _, result = run(tmp_path, steps=40)
+    rows = list(csv.DictReader(open(tmp_path / "live/plots/metrics/mse.tsv"), delimiter="\t"))
+    assert [int(r["step"]) for r in rows] == list(range(2, 41, 2))
+    assert float(rows[-1]["mse"]) < 0.3 * float(rows[0]["mse"])
+    assert {p.stem for p in (tmp_path / "live/plots/metrics").glob("*.tsv")} == {"loss", "mse", "abs"}
+    assert result.last_terms["mse"] == pytest.approx(float(rows[-1]["mse"]))
+
+
+def test_rerun_is_bitwise_identical_and_a_finished_run_is_not_repeated(tmp_path):
+    a, _ = run(tmp_path / "a")
+    b, _ = run(tmp_path / "b")
+    assert same_weights(a, b)
+    c, result = run(tmp_path / "a")  # state/last.pt is at the final step
+    assert result.resumed_from == 12 and same_weights(a, c)
+
+
+def test_resume_after_an_interruption_gives_the_uninterrupted_weights(tmp_path):
+    calls = {"n": 0}
+
+    def crashing_loss(nets, batch):
+        calls["n"] += 1
+        if calls["n"] == 7:  # dies during step 7: last checkpoint is step 4
+            raise KeyboardInterrupt
+        return toy_loss(nets, batch)
+
+    with pytest.raises(KeyboardInterrupt):
+        run(tmp_path / "cut", loss=crashing_loss)
+    assert torch.load(tmp_path / "cut/state/last.pt", weights_only=True)["step"] == 4
+    resumed, result = run(tmp_path / "cut")
+    assert result.resumed_from == 4
+    whole, _ = run(tmp_path / "whole")
+    assert same_weights(resumed, whole)
+    logged = [r["step"] for r in csv.DictReader(open(tmp_path / "cut/live/plots/metrics/mse.tsv"), delimiter="\t")]
+    assert logged == [str(s) for s in range(2, 13, 2)]  # rows after the checkpoint were not duplicated
+
+
+def test_resume_after_sigkill_of_a_real_process(tmp_path):
+    cut = tmp_path / "cut"
+    proc = subprocess.Popen([sys.executable, __file__, str(cut)], cwd=ROOT,
+                            env={**os.environ, "PYTHONPATH": str(ROOT)})
+    deadline = time.time() + 60
+    while not (cut / "state/last.pt").exists():
+        assert proc.poll() is None and time.time() < deadline, "the training process ended before a checkpoint"
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    step = torch.load(cut / "state/last.pt", weights_only=True)["step"]
+    assert 0 < step < 12
+    resumed, result = run(cut, loss=slow_loss)
+    assert result.resumed_from == step
+    whole, _ = run(tmp_path / "whole")
+    assert same_weights(resumed, whole)
+
+
+def test_nan_names_the_term_and_step_and_keeps_the_last_good_checkpoint(tmp_path):
+    calls = {"n": 0}
+
+    def nan_loss(nets, batch):
+        calls["n"] += 1
+        total, terms = toy_loss(nets, batch)
+        if calls["n"] == 10:
+            terms = {**terms, "abs": terms["abs"] * float("nan")}
+            total = total + terms["abs"]
+        return total, terms
+
+    with pytest.raises(NonFiniteLossError, match=r"'abs' became nan at step 10 of 12.*last.pt \(step 8\)"):
+        run(tmp_path, loss=nan_loss)
+    state = torch.load(tmp_path / "state/last.pt", weights_only=True)
+    assert state["step"] == 8 and all(torch.isfinite(v).all() for v in state["models"]["net"].values())
+
+
+def test_state_saved_with_other_settings_is_not_resumed(tmp_path):
+    run(tmp_path, fingerprint="a")
+    _, result = run(tmp_path, fingerprint="b")
+    assert result.resumed_from == 0
+
+
+def slow_loss(nets, batch):
+    """The toy loss, slowed down so that the SIGKILL test reliably lands between two checkpoints."""
+    time.sleep(0.1)
+    return toy_loss(nets, batch)
+
+
+if __name__ == "__main__":  # the process that test_resume_after_sigkill_of_a_real_process kills
+    run(Path(sys.argv[1]), loss=slow_loss)

@@ -1,0 +1,117 @@
+"""End to end: the project copied into a fresh git repo runs `dvc repro` on the tiny profile, then the
+commands a user types (`dvc exp run -S ...`, `dvc metrics diff`) rerun exactly the stages a change affects.
+
+While the pipeline runs, every stage records which params it reads (BSS_RECORD_PARAMS, see bss.config), and
+the test holds each stage to the params it declares in dvc.yaml, so DVC never misses a change.
+"""
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+pytestmark = pytest.mark.skipif(shutil.which("dvc", path=str(BIN)) is None, reason="dvc not installed")
+
+
+def _run(args, cwd, env):
+    result = subprocess.run(args, cwd=cwd, env=env, capture_output=True, text=True)
+    if result.returncode:
+        raise AssertionError(f"{' '.join(args)} failed ({result.returncode}):\n{result.stdout[-4000:]}\n"
+                             f"{result.stderr[-4000:]}")
+    return result.stdout
+
+
+def _stages_run(output: str) -> set[str]:
+    return set(re.findall(r"Running stage '([^']+)'", output))
+
+
+@pytest.fixture(scope="module")
+def project(tmp_path_factory):
+    """The tracked project in a new git repo, with the tiny profile as params.yaml, after `dvc repro`."""
+    work = tmp_path_factory.mktemp("e2e") / "bss"
+    files = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard"], cwd=ROOT,
+                           capture_output=True, text=True, check=True).stdout.split()
+    for name in files:
+        if name.startswith(("reports/", "data/")) or not (ROOT / name).is_file():
+            continue  # the committed results are what this run must regenerate
+        (work / name).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(ROOT / name, work / name)
+    shutil.copy(ROOT / "profiles" / "tiny.yaml", work / "params.yaml")
+    record = work.parent / "params_read"
+    env = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ['PATH']}", "BSS_RECORD_PARAMS": str(record),
+           "GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@t", "GIT_COMMITTER_NAME": "t",
+           "GIT_COMMITTER_EMAIL": "t@t", "DVC_NO_ANALYTICS": "1"}
+    _run(["git", "init", "-q"], work, env)
+    _run(["git", "add", "-A"], work, env)
+    _run(["git", "commit", "-qm", "tiny"], work, env)
+    output = _run(["dvc", "repro"], work, env)
+    _run(["git", "add", "-A"], work, env)
+    _run(["git", "commit", "-qm", "results"], work, env)
+    return {"dir": work, "env": env, "repro": output, "record": record}
+
+
+def test_repro_runs_every_stage_and_writes_the_tables(project):
+    stages = set(yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"])
+    assert _stages_run(project["repro"]) == stages
+    work = project["dir"]
+    for n in (1, 2, 3, 4):
+        assert (work / "reports" / "tables" / f"table{n}.md").read_text().count("|") > 10
+    metrics = json.loads((work / "reports" / "metrics" / "cs2k.json").read_text())
+    assert 0.0 <= metrics["boot_miou"] <= 1.0 or 0.0 <= metrics["boot_miou"] <= 100.0
+
+
+def _covered(key: str, declared: list[str]) -> bool:
+    return any(key == d or key.startswith(d + ".") for d in declared)
+
+
+def test_each_stage_reads_only_the_params_it_declares(project):
+    stages = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
+    by_command = {stage["cmd"].removeprefix("python -m "): name for name, stage in stages.items()}
+    seen = {}
+    for dump in project["record"].glob("*.json"):
+        record = json.loads(dump.read_text())
+        script, *args = record["argv"]  # `python -m stages.x` leaves the script's path in argv[0]
+        command = " ".join([f"stages.{Path(script).stem}", *args])
+        if command in by_command:
+            seen.setdefault(by_command[command], set()).update(record["keys"])
+    assert set(seen) >= {name for name, stage in stages.items() if stage.get("params")}
+    for name, keys in seen.items():
+        declared = [str(p) for p in stages[name].get("params", [])]
+        undeclared = sorted(k for k in keys if not _covered(k, declared))
+        assert not undeclared, f"stage {name} reads params it does not declare in dvc.yaml: {undeclared}"
+        unused = sorted(d for d in declared if not any(_covered(k, [d]) for k in keys))
+        assert not unused, f"stage {name} declares params it never reads: {unused}"
+
+
+def test_default_weight_change_reruns_only_the_experiments_that_inherit_it(project):
+    work, env = project["dir"], project["env"]
+    output = _run(["dvc", "exp", "run", "-S", "weights.depth_prior=0.9"], work, env)
+    # sun2sn and cs2k set their own depth_prior; the self-supervised ablation does not use it.
+    assert _stages_run(output) == {"bootstrap_sn2sn", "bootstrap_cs2cs", "eval_sn2sn", "eval_cs2cs", "tabulate"}
+    diff = _run(["dvc", "metrics", "diff", "--json"], work, env)
+    changed = json.loads(diff)
+    assert any(k.startswith("boot_") for k in changed.get("reports/metrics/sn2sn.json", {}))
+    assert "reports/metrics/cs2k.json" not in changed
+    shown = _run(["dvc", "exp", "show", "--no-pager", "--csv"], work, env)
+    header, *rows = shown.splitlines()
+    column = header.split(",").index("weights.depth_prior")
+    assert "0.9" in {row.split(",")[column] for row in rows}
+
+
+def test_experiment_weight_change_reruns_only_that_experiment(project):
+    work, env = project["dir"], project["env"]
+    _run(["git", "checkout", "-q", "--", "."], work, env)
+    _run(["dvc", "checkout", "-q"], work, env)
+    output = _run(["dvc", "exp", "run", "-S", "experiments.cs2k.weights.depth_prior=0.5"], work, env)
+    assert _stages_run(output) == {"bootstrap_cs2k", "eval_cs2k", "tabulate"}
+    shown = _run(["dvc", "exp", "show", "--no-pager", "--csv"], work, env)
+    header, *rows = shown.splitlines()
+    column = header.split(",").index("experiments.cs2k.weights.depth_prior")
+    assert "0.5" in {row.split(",")[column] for row in rows}

@@ -1,0 +1,233 @@
+"""Tables I-IV regenerate from the metrics files alone, in the paper's layout, with the paper's rows beside."""
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from bss.data.classes import CITYSCAPES_11, SCANNET_20, SUN_TO_SCANNET
+from bss.evaluate.depth import METRICS
+from bss.evaluate import class_slug
+from bss.report import paper_results, tables
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+tabulate_stage = importlib.import_module("stages.tabulate")
+
+EXPS = {"sn2sn": ("sn", "sn", "sn"), "sun2sn": ("sun", "sn", "sn"), "cs2cs": ("cs", "cs", "cs"),
+        "cs2k": ("cs", "k", "k")}
+
+
+def _fake_metrics(exp):
+    sup, _, test = EXPS[exp]
+    classes = SCANNET_20 if test == "sn" else CITYSCAPES_11
+    if exp == "sun2sn":
+        classes = [SCANNET_20[i] for i in sorted(SUN_TO_SCANNET.values())]
+    m = {"n_test": 8, "sup_miou": 40.0, "boot_miou": 42.5}
+    for i, c in enumerate(classes):
+        m[f"sup_iou_{class_slug(c)}"] = 30.0 + i
+        m[f"boot_iou_{class_slug(c)}"] = 30.0 + i + (1.0 if i % 2 else -0.5)
+    for model, base in (("sup", 0.2), ("self", 0.3), ("boot", 0.15)):
+        m.update({f"{model}_{k}": base + j / 100 for j, k in enumerate(METRICS)})
+        m[f"{model}_scale"] = 1.0 + base
+    if exp == "cs2k":
+        m.update({"boot_ate09_mean": 0.0123, "boot_ate09_std": 0.0045, "boot_ate10_mean": 0.02,
+                  "boot_ate10_std": 0.01, "self_ate09_mean": 0.03, "self_ate09_std": 0.02,
+                  "self_ate10_mean": 0.04, "self_ate10_std": 0.03})
+    return m
+
+
+def _fake_info(exp, root):
+    sup, self_, test = EXPS[exp]
+    fig = root / "figures" / exp / "qualitative.png"
+    return {"exp": exp, "data": {"dataset": test, "source": "synthetic", "height": 64, "width": 128, "n_test": 8},
+            "widths": {"adapnet": 0.125, "dispnet": 0.25, "posenet": 0.25},
+            "figures": [{"path": str(fig), "caption": "input | ground truth | supervised | bootstrapped"}]}
+
+
+def _write(root, exps=EXPS):
+    (root / "metrics").mkdir(parents=True, exist_ok=True)
+    for exp in exps:
+        (root / "metrics" / f"{exp}.json").write_text(json.dumps(_fake_metrics(exp)))
+        (root / "eval" / exp).mkdir(parents=True, exist_ok=True)
+        (root / "eval" / exp / "info.json").write_text(json.dumps(_fake_info(exp, root)))
+
+
+def _run(root):
+    return tabulate_stage.main(["--metrics", str(root / "metrics"), "--info", str(root / "eval"),
+                                "--out", str(root / "tables"), "--readme", str(root / "README.md")])
+
+
+def _md_tables(text):
+    """Blocks of consecutive '|' lines."""
+    blocks, block = [], []
+    for line in text.splitlines() + [""]:
+        if line.startswith("|"):
+            block.append(line)
+        elif block:
+            blocks.append(block)
+            block = []
+    return blocks
+
+
+def test_tabulate_writes_four_tables_in_the_papers_layout(tmp_path):
+    _write(tmp_path)
+    written = _run(tmp_path)
+    names = sorted(p.name for p in written)
+    assert names == sorted([f"table{i}.{s}" for i in range(1, 5) for s in ("csv", "md")] + ["README.md"])
+
+    t1 = pd.read_csv(tmp_path / "tables" / "table1.csv")
+    assert list(t1["numbers"]) == ["ours", "paper"] * 4
+    assert list(t1["kind"]) == ["absolute", "absolute", "delta", "delta"] * 2
+    assert t1.loc[0, "Mean"] == 40.0 and t1.loc[2, "Mean"] == 2.5  # boot - sup
+    assert t1.loc[1, "Mean"] == 53.0 and t1.loc[3, "Mean"] == 2.7 and t1.loc[7, "Mean"] == 2.4  # paper
+    assert t1.loc[0, "Floor"] == 31.0 and t1.loc[2, "Floor"] == 1.0 and t1.loc[2, "Wall"] == -0.5
+    assert pd.isna(t1.loc[4, "Other furniture"]) and pd.isna(t1.loc[5, "Other furniture"])  # sun: n/a
+
+    t2 = pd.read_csv(tmp_path / "tables" / "table2.csv")
+    assert list(t2["Test"]) == ["cs"] * 4 + ["k"] * 4
+    assert t2.loc[5, "Mean"] == 53.5 and t2.loc[7, "Cyclist"] == 2.9
+
+    t3 = pd.read_csv(tmp_path / "tables" / "table3.csv")
+    ours = t3[t3["numbers"] == "ours"]
+    assert len(ours) == 6 and ours["Abs Rel"].tolist() == [0.2, 0.3, 0.15] * 2
+    assert ours["Scale"].tolist()[:3] == [1.2, 1.3, 1.15]
+    paper = t3[(t3["numbers"] == "paper") & t3["Method"].str.startswith("Paper")]
+    assert paper["Abs Rel"].tolist() == [0.200, 0.181, 0.173, 0.159, 0.626, 0.156]
+
+    t4 = pd.read_csv(tmp_path / "tables" / "table4.csv")
+    assert t4["Seq. 09 mean"].tolist() == [0.021, 0.014, 0.0123, 0.03]
+
+    md1 = (tmp_path / "tables" / "table1.md").read_text()
+    assert "+2.7" in md1 and "-0.9" in md1 and "n/a" in md1 and "+2.5" in md1
+    assert "synthetic stand-in for ScanNet, 128x64" in md1 and "paper — real ScanNet" in md1
+    md4 = (tmp_path / "tables" / "table4.md").read_text()
+    assert "0.014 ± 0.012" in md4 and "0.012 ± 0.004" in md4 and "chain windows (0,1,2) and (2,3,4)" in md4
+
+
+def test_markdown_renders_as_tables_a_person_can_read(tmp_path):
+    _write(tmp_path)
+    _run(tmp_path)
+    for i in range(1, 5):
+        text = (tmp_path / "tables" / f"table{i}.md").read_text()
+        blocks = _md_tables(text)
+        assert blocks, f"table{i}.md has no table"
+        for block in blocks:
+            widths = {line.count("|") for line in block}
+            assert len(widths) == 1, f"table{i}.md: ragged rows"
+            assert set(block[1].replace("|", "").replace(":", "").replace("-", "").strip()) == set()
+            assert len(block) >= 3
+    markdown_it = pytest.importorskip("markdown_it")  # a CommonMark + GFM-tables renderer (dvc brings it)
+    renderer = markdown_it.MarkdownIt("commonmark").enable("table")
+    html = renderer.render((tmp_path / "tables" / "table2.md").read_text())
+    assert html.count("<table>") == 1 and html.count("<tr>") == 9  # header + 8 rows
+    assert html.count("<th style") == 4 + 12 and "<td style=\"text-align:right\">+4.2</td>" in html
+    readme = (tmp_path / "README.md").read_text()
+    for title in ("Table I ", "Table II ", "Table III ", "Table IV "):
+        assert title in readme
+    assert "![cs2k: input | ground truth" in readme and "(figures/cs2k/qualitative.png)" in readme
+    assert len(_md_tables(readme)) == 5  # Table I in two halves, as in the paper
+
+
+def test_tables_regenerate_from_metrics_alone_and_show_missing_experiments(tmp_path):
+    _write(tmp_path, exps=("cs2k",))
+    _run(tmp_path)
+    first = {p.name: p.read_text() for p in (tmp_path / "tables").iterdir()}
+    for p in (tmp_path / "tables").iterdir():
+        p.unlink()
+    _run(tmp_path)
+    assert {p.name: p.read_text() for p in (tmp_path / "tables").iterdir()} == first
+    md1 = first["table1.md"]
+    assert "sn2sn: not evaluated (no metrics file)" in md1 and tables.MISSING in md1
+    assert "53.0" in md1  # the paper's rows are there regardless
+
+
+def test_tabulate_runs_as_dvc_runs_it(tmp_path):
+    """`python -m stages.tabulate` from the repo root, as dvc.yaml runs it (pandas' Markdown needs `tabulate`)."""
+    _write(tmp_path, exps=("cs2cs",))
+    subprocess.run([sys.executable, "-m", "stages.tabulate", "--metrics", str(tmp_path / "metrics"),
+                    "--info", str(tmp_path / "eval"), "--out", str(tmp_path / "tables"),
+                    "--readme", str(tmp_path / "README.md")], check=True, cwd=ROOT)
+    assert "| numbers" in (tmp_path / "tables" / "table2.md").read_text()
+
+
+def test_paper_values_transcribed():
+    assert paper_results.TABLE1["sn2sn"]["baseline"]["shower curtain"] == 54.9
+    assert paper_results.TABLE1["sun2sn"]["delta"]["bookshelf"] == 13.1
+    assert paper_results.TABLE2["cs2k"]["delta"]["pedestrian"] == 10.0
+    assert paper_results.TABLE3["sn2sn"]["self"]["scale"] == 6.83
+    assert paper_results.TABLE4["Zhou et al."]["10"] == (0.020, 0.015)
+
+
+def test_evaluate_stage_then_tabulate_end_to_end(tmp_path, tiny_data, tiny_params):
+    from PIL import Image
+
+    from bss.nets import build_model, save_model
+    from bss.report import figures
+
+    evaluate_stage = importlib.import_module("stages.evaluate")
+    data = tiny_data("k", splits={"test": 3, "odom_09": 7, "odom_10": 6}, height=32, width=96)
+    params = tiny_params({"device": "cpu"})
+    cfgs = {"adapnet": {"num_classes": 11, "width": 0.0625}, "dispnet": {"width": 0.125}, "posenet": {"width": 0.125}}
+    files = {"sup": (("depth.pt", "dispnet"), ("seg.pt", "adapnet")),
+             "boot": (("depth.pt", "dispnet"), ("seg.pt", "adapnet"), ("pose.pt", "posenet")),
+             "self": (("depth.pt", "dispnet"), ("pose.pt", "posenet"))}
+    for folder, items in files.items():
+        for name, arch in items:
+            save_model(tmp_path / folder / name, build_model(arch, **cfgs[arch]), arch, cfgs[arch])
+    reports = tmp_path / "reports"
+    metrics = evaluate_stage.main([
+        "--exp", "cs2k", "--data", str(data), "--sup", str(tmp_path / "sup"), "--boot", str(tmp_path / "boot"),
+        "--self", str(tmp_path / "self"), "--metrics", str(reports / "metrics" / "cs2k.json"),
+        "--out", str(reports / "eval" / "cs2k"), "--figures", str(reports / "figures" / "cs2k"),
+        "--params", str(params)])
+    saved = json.loads((reports / "metrics" / "cs2k.json").read_text())
+    assert saved == pytest.approx(metrics)
+    assert all(isinstance(v, (int, float)) for v in saved.values())
+    for key in ("sup_miou", "boot_miou", "sup_abs_rel", "self_a3", "boot_scale", "boot_ate09_mean",
+                "self_ate10_std", "n_test"):
+        assert key in saved, key
+    assert saved["n_ate09"] == 3 and saved["n_ate10"] == 2 and saved["n_test_depth"] == 3
+    info = json.loads((reports / "eval" / "cs2k" / "info.json").read_text())
+    assert info["data"]["source"] == "synthetic" and info["depth"]["protocol"].startswith("eigen")
+    assert info["widths"] == {"adapnet": 0.0625, "dispnet": 0.125, "posenet": 0.125}
+    sizes = {Path(f["path"]).name: Image.open(f["path"]).size for f in info["figures"]}
+    w, h = figures.figure_size(2, 5, 1 / 3, figures.legend_height(11 + 4))
+    assert sizes["qualitative.png"] == (round(w * figures.DPI), round(h * figures.DPI))
+    w, h = figures.figure_size(2, 5, 1 / 3)
+    assert sizes["depth.png"] == (round(w * figures.DPI), round(h * figures.DPI))
+
+    _run(reports)
+    t2 = pd.read_csv(reports / "tables" / "table2.csv")
+    assert t2.loc[4, "Mean"] == round(saved["sup_miou"], 1)
+    md3 = (reports / "tables" / "table3.md").read_text()
+    assert "Ours (96x32)" in md3 and "cs2k: synthetic stand-in for KITTI, 96x32" in md3
+
+
+def test_evaluate_stage_sun2sn_scores_19_shared_classes_with_indoor_caps(tmp_path, tiny_data, tiny_params):
+    from bss.nets import build_model, save_model
+
+    data = tiny_data("sn", splits={"test": 2})
+    cfgs = {"adapnet": {"num_classes": 37, "width": 0.0625}, "dispnet": {"width": 0.125},
+            "posenet": {"width": 0.125}}
+    for folder, arch, name in (("sup", "adapnet", "seg.pt"), ("sup", "dispnet", "depth.pt"),
+                               ("boot", "adapnet", "seg.pt"), ("boot", "dispnet", "depth.pt"),
+                               ("boot", "posenet", "pose.pt")):
+        save_model(tmp_path / folder / name, build_model(arch, **cfgs[arch]), arch, cfgs[arch])
+    out = tmp_path / "reports"
+    metrics = importlib.import_module("stages.evaluate").main([
+        "--exp", "sun2sn", "--data", str(data), "--sup", str(tmp_path / "sup"), "--boot", str(tmp_path / "boot"),
+        "--metrics", str(out / "metrics.json"), "--out", str(out / "eval"), "--figures", str(out / "figures"),
+        "--params", str(tiny_params({"device": "cpu"}))])
+    info = json.loads((out / "eval" / "info.json").read_text())
+    assert len(info["segmentation"]["evaluated_classes"]) == 19
+    assert "otherfurniture" not in info["segmentation"]["evaluated_classes"]
+    assert not any(k.endswith("_iou_otherfurniture") for k in metrics)
+    assert info["depth"]["protocol"].startswith("indoor") and "10 m" in info["depth"]["protocol"]
+    assert not any("ate" in k or k.startswith("self_") for k in metrics)
+    header = (out / "eval" / "confusion_sup.csv").read_text().splitlines()[0]
+    assert header.endswith(",otherfurniture,other")

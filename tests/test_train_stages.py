@@ -1,0 +1,243 @@
+"""The training stages on tiny synthetic data: losses fall, gradients reach exactly the networks the paper
+says, and the stage scripts (supervise -> freeze -> bootstrap, selfsup) write what dvc.yaml expects."""
+import copy
+import csv
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from bss.config import load_params
+from bss.data.classes import CLASSES
+from bss.data.snippets import SnippetDataset
+from bss.losses import TERM_NAMES
+from bss.nets import CheckpointError, build_model, load_model, save_model
+from bss.train.bootstrap import BootstrapLoss, freeze
+from bss.train.loop import file_sha256, train
+from bss.train.supervised import supervised_loss
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = load_params(ROOT / "profiles" / "tiny.yaml")
+W = TINY.models
+
+
+def stage(name: str):
+    return importlib.import_module(f"stages.{name}").main
+
+
+def logged(live: Path, name: str) -> list[float]:
+    with open(live / "plots" / "metrics" / f"{name}.tsv") as f:
+        return [float(row[name]) for row in csv.DictReader(f, delimiter="\t")]
+
+
+def terms_logged(live: Path) -> set[str]:
+    return {p.stem for p in (live / "plots" / "metrics").glob("*.tsv")}
+
+
+def states(*paths: Path) -> list[dict]:
+    return [load_model(p)[0].state_dict() for p in paths]
+
+
+def same(a: dict, b: dict) -> bool:
+    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def nets(num_classes: int = 11) -> dict:
+    torch.manual_seed(0)
+    return {"depth": build_model("dispnet", width=W.dispnet.width),
+            "seg": build_model("adapnet", num_classes=num_classes, width=W.adapnet.width, dropout=0.0),
+            "pose": build_model("posenet", width=W.posenet.width)}
+
+
+def batch_of(data, n: int = 2) -> dict:
+    return torch.utils.data.default_collate([data[i] for i in range(n)])
+
+
+# ------------------------------------------------------------------------------------------- losses fall
+def test_supervised_losses_fall_on_a_fixed_batch(tiny_data, tmp_path):
+    data = SnippetDataset(tiny_data("cs"), "train")  # no augmentation: every step sees the same 4 frames
+    models = nets()
+    del models["pose"]
+    train(models, supervised_loss, data, steps=30, batch_size=4, lr=2e-3, seed=0, state_dir=tmp_path / "state",
+          checkpoint_every=30, log_every=5, live_dir=tmp_path / "live", progress=False)
+    for term in ("depth", "segmentation"):
+        values = logged(tmp_path / "live", term)
+        assert values[-1] < 0.7 * values[0], (term, values)
+
+
+def test_bootstrapped_losses_fall_on_a_fixed_batch(tiny_data, tmp_path):
+    data = SnippetDataset(tiny_data("cs"), "snippets")
+    models = nets()
+    models["seg"].set_dropout(False)
+    teacher_depth, teacher_seg = (freeze(copy.deepcopy(models[k])) for k in ("depth", "seg"))
+    loss = BootstrapLoss(TINY.resolved_weights("cs2cs"), teacher_depth, teacher_seg)
+    train(models, loss, data, steps=30, batch_size=4, lr=2e-3, seed=0, state_dir=tmp_path / "state",
+          checkpoint_every=30, log_every=5, live_dir=tmp_path / "live", progress=False)
+    assert terms_logged(tmp_path / "live") == {"loss", *TERM_NAMES}
+    values = logged(tmp_path / "live", "loss")
+    assert values[-1] < 0.8 * values[0], values
+    # Not every term falls: L_om drives O towards 1, which raises the O-weighted L_pho and L_SSIM at first.
+    for term in ("semantic_consistency", "outlier"):
+        assert logged(tmp_path / "live", term)[-1] < 0.8 * logged(tmp_path / "live", term)[0], term
+
+
+# --------------------------------------------------------------------------------- which net learns what
+# Expected gradient routes of paper §III-C: L_sc is detached from depth/pose/mask, priors touch one net each,
+# and the ego-motion net learns only from the photometric and SSIM terms.
+ROUTES = {"photometric": {"depth", "pose"}, "ssim": {"depth", "pose"}, "semantic_consistency": {"seg"},
+          "smoothness": {"depth"}, "outlier": {"depth"}, "depth_prior": {"depth"}, "semantic_prior": {"seg"}}
+
+
+@pytest.fixture(scope="module")
+def snippet_batch(tiny_data):
+    return batch_of(SnippetDataset(tiny_data("cs"), "snippets", augment=True, seed=1))
+
+
+def one_hot(term: str):
+    return TINY.weights.__class__(**{name: float(name == term) for name in TERM_NAMES})
+
+
+def test_each_loss_term_sends_gradients_only_to_its_networks(snippet_batch):
+    for term, expected in ROUTES.items():
+        models = nets()
+        models["seg"].set_dropout(False)
+        # A teacher different from the student, so that the prior terms have a non-zero gradient.
+        teachers = [freeze(build_model("dispnet", width=W.dispnet.width)),
+                    freeze(build_model("adapnet", num_classes=11, width=W.adapnet.width))]
+        total, _ = BootstrapLoss(one_hot(term), *teachers)(models, snippet_batch)
+        total.backward()
+        reached = {name for name, m in models.items()
+                   if any(p.grad is not None and p.grad.abs().sum() > 0 for p in m.parameters())}
+        assert reached == expected, term
+
+
+def test_semantic_consistency_changes_only_segmentation_weights(snippet_batch, tmp_path):
+    models = nets()
+    models["seg"].set_dropout(False)
+    before = {k: copy.deepcopy(m.state_dict()) for k, m in models.items()}
+    teachers = [freeze(copy.deepcopy(models["depth"])), freeze(copy.deepcopy(models["seg"]))]
+    items = [{k: v[i] for k, v in snippet_batch.items()} for i in range(2)]
+    train(models, BootstrapLoss(one_hot("semantic_consistency"), *teachers), items, steps=2, batch_size=2,
+          lr=1e-3, seed=0, state_dir=tmp_path, checkpoint_every=2, log_every=1, progress=False)
+    assert same(before["depth"], models["depth"].state_dict())
+    assert same(before["pose"], models["pose"].state_dict())
+    changed = [k for k, v in models["seg"].named_parameters() if not torch.equal(v, before["seg"][k])]
+    assert len(changed) > 0.5 * len(list(models["seg"].parameters()))
+
+
+# ----------------------------------------------------------------------------------------- stage scripts
+@pytest.fixture(scope="module")
+def chain(tiny_data, tmp_path_factory):
+    """supervise_cs -> freeze_cs -> bootstrap_cs2cs, and selfsup on cs with the cs2cs weights (tiny profile)."""
+    work = tmp_path_factory.mktemp("stages")
+    data = tiny_data("cs")
+    params = str(ROOT / "profiles" / "tiny.yaml")
+    m = work / "models"
+    stage("supervise")(["--dataset", "cs", "--data", str(data), "--out", str(m / "supervise_cs"),
+                        "--live", str(work / "live/supervise_cs"), "--params", params])
+    stage("freeze")(["--dataset", "cs", "--checkpoint", str(m / "supervise_cs"), "--out", str(m / "freeze_cs"),
+                     "--params", params])
+    boot_args = ["--exp", "cs2cs", "--data", str(data), "--init", str(m / "supervise_cs"), "--teacher",
+                 str(m / "freeze_cs"), "--out", str(m / "bootstrap_cs2cs"),
+                 "--live", str(work / "live/bootstrap_cs2cs")]
+    stage("bootstrap")(boot_args + ["--params", params])
+    stage("selfsup")(["--exp", "cs2cs", "--data", str(data), "--out", str(m / "selfsup_cs"),
+                      "--live", str(work / "live/selfsup_cs"), "--params", params])
+    return {"work": work, "models": m, "live": work / "live", "data": data, "boot_args": boot_args}
+
+
+def test_supervise_writes_checkpoints_config_and_curves(chain):
+    out, live = chain["models"] / "supervise_cs", chain["live"] / "supervise_cs"
+    assert {p.name for p in out.iterdir()} == {"depth.pt", "seg.pt", "config.json"}
+    seg, meta = load_model(out / "seg.pt", "adapnet", {"num_classes": 11, "width": W.adapnet.width})
+    assert meta["extra"]["classes"] == list(CLASSES["cs"])
+    config = json.loads((out / "config.json").read_text())
+    assert config["schedule"]["steps"] == TINY.supervise.steps and config["classes"] == list(CLASSES["cs"])
+    assert terms_logged(live) == {"loss", "depth", "segmentation"}
+    assert len(logged(live, "loss")) == TINY.supervise.steps // TINY.supervise.log_every
+
+
+def test_supervise_is_deterministic(chain, tmp_path):
+    stage("supervise")(["--dataset", "cs", "--data", str(chain["data"]), "--out", str(tmp_path / "again"),
+                        "--live", str(tmp_path / "live"), "--params", str(ROOT / "profiles" / "tiny.yaml")])
+    for name in ("depth.pt", "seg.pt"):
+        assert same(*states(chain["models"] / "supervise_cs" / name, tmp_path / "again" / name)), name
+
+
+def test_freeze_keeps_the_weights_and_records_their_source(chain):
+    sup, frozen = chain["models"] / "supervise_cs", chain["models"] / "freeze_cs"
+    record = json.loads((frozen / "teacher.json").read_text())
+    assert record["mode"] == "eval" and record["dropout"] is False
+    for name, teacher in (("depth", "teacher_depth.pt"), ("seg", "teacher_seg.pt")):
+        assert record["source"][name]["sha256"] == file_sha256(sup / f"{name}.pt")
+        assert same(*states(sup / f"{name}.pt", frozen / teacher))
+
+
+def test_bootstrap_student_moves_away_from_the_teacher_which_stays_frozen(chain):
+    boot, frozen = chain["models"] / "bootstrap_cs2cs", chain["models"] / "freeze_cs"
+    assert {p.name for p in boot.iterdir()} == {"depth.pt", "seg.pt", "pose.pt", "config.json"}
+    for student, teacher in (("depth.pt", "teacher_depth.pt"), ("seg.pt", "teacher_seg.pt")):
+        assert not same(*states(boot / student, frozen / teacher)), student
+    record = json.loads((frozen / "teacher.json").read_text())
+    assert record["source"]["seg"]["sha256"] == file_sha256(chain["models"] / "supervise_cs" / "seg.pt")
+    config = json.loads((boot / "config.json").read_text())
+    assert config["weights"] == TINY.resolved_weights("cs2cs").as_dict()
+    assert terms_logged(chain["live"] / "bootstrap_cs2cs") == {"loss", *TERM_NAMES}
+
+
+def test_selfsup_trains_depth_and_pose_only_with_four_losses(chain):
+    out = chain["models"] / "selfsup_cs"
+    assert {p.name for p in out.iterdir()} == {"depth.pt", "pose.pt", "config.json"}
+    assert terms_logged(chain["live"] / "selfsup_cs") == {"loss", "photometric", "ssim", "smoothness", "outlier"}
+    weights = json.loads((out / "config.json").read_text())["weights"]
+    assert weights["smoothness"] == TINY.resolved_weights("cs2cs").smoothness
+    assert weights["semantic_consistency"] == weights["depth_prior"] == weights["semantic_prior"] == 0.0
+
+
+def test_bootstrap_rejects_a_checkpoint_of_another_width(chain, tiny_params):
+    params = tiny_params({"models.adapnet.width": 0.125})
+    with pytest.raises(CheckpointError, match=r"width=0\.0625.*expected width=0\.125"):
+        stage("bootstrap")(chain["boot_args"] + ["--params", str(params)])
+
+
+def test_bootstrap_rejects_an_init_the_teacher_was_not_frozen_from(chain, tmp_path):
+    other = tmp_path / "supervise_other"
+    other.mkdir()
+    for name in ("depth.pt", "seg.pt"):
+        model, meta = load_model(chain["models"] / "supervise_cs" / name)
+        if name == "depth.pt":
+            with torch.no_grad():
+                next(model.parameters()).add_(1.0)
+        save_model(other / name, model, meta["arch"], meta["cfg"], meta["extra"])
+    args = list(chain["boot_args"])
+    args[args.index("--init") + 1] = str(other)
+    with pytest.raises(ValueError, match="is not the checkpoint the teacher"):
+        stage("bootstrap")(args + ["--params", str(ROOT / "profiles" / "tiny.yaml")])
+
+
+def test_interrupted_bootstrap_resumes_to_the_uninterrupted_weights(chain, tmp_path, monkeypatch):
+    args = list(chain["boot_args"])
+    args[args.index("--out") + 1] = str(tmp_path / "boot")
+    args[args.index("--live") + 1] = str(tmp_path / "live")
+    args += ["--params", str(ROOT / "profiles" / "tiny.yaml")]
+    calls, real = {"n": 0, "die_at": 3}, BootstrapLoss.__call__
+
+    def counted(self, nets, batch):
+        calls["n"] += 1
+        if calls["n"] == calls["die_at"]:
+            raise KeyboardInterrupt  # in step 3, after the step-2 checkpoint (tiny: checkpoint_every 2)
+        return real(self, nets, batch)
+
+    monkeypatch.setattr(BootstrapLoss, "__call__", counted)
+    with pytest.raises(KeyboardInterrupt):
+        stage("bootstrap")(args)
+    assert torch.load(tmp_path / "boot.state/last.pt", weights_only=True)["step"] == 2
+    assert not (tmp_path / "boot" / "depth.pt").exists()
+    calls.update(n=0, die_at=None)
+    stage("bootstrap")(args)
+    assert calls["n"] == TINY.bootstrap.steps - 2  # resumed, not restarted
+    assert not (tmp_path / "boot.state").exists()  # a completed run leaves no resume state behind
+    for name in ("depth.pt", "seg.pt", "pose.pt"):
+        assert same(*states(tmp_path / "boot" / name, chain["models"] / "bootstrap_cs2cs" / name)), name
