@@ -11,7 +11,9 @@ from pathlib import Path
 
 import torch
 
-BENCHMARKS = ("matmul", "train_steps", "view_synthesis", "render", "evaluation")
+# (module, argument of its run()); each runs in a fresh process.
+BENCHMARKS = (("matmul", None), ("train_steps", "supervised"), ("train_steps", "bootstrap"),
+              ("train_steps", "selfsup"), ("view_synthesis", None), ("render", None), ("evaluation", None))
 OUT = Path("reports/bench.json")
 
 
@@ -21,20 +23,25 @@ def _machine() -> dict:
             "cuda": torch.cuda.get_device_name() if torch.cuda.is_available() else None}
 
 
-def _run_one(name: str) -> dict:
-    code = f"import json, bench.{name} as b; print('BENCH-RESULT ' + json.dumps(b.run()))"
+def _run_one(name: str, arg: str | None) -> dict:
+    call = "b.run()" if arg is None else f"b.run({arg!r})"
+    code = f"import json, bench.{name} as b; print('BENCH-RESULT ' + json.dumps({call}))"
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     if result.returncode:
-        raise SystemExit(f"benchmark {name} failed:\n{result.stderr[-3000:]}")
+        raise SystemExit(f"benchmark {name} {arg or ''} failed:\n{result.stderr[-3000:]}")
     line = [l for l in result.stdout.splitlines() if l.startswith("BENCH-RESULT ")][-1]
     return json.loads(line.removeprefix("BENCH-RESULT "))
 
 
 def main() -> None:
     results = {"machine": _machine()}
-    for name in BENCHMARKS:
-        print(f"running bench/{name}.py ...", flush=True)
-        results[name] = _run_one(name)
+    for name, arg in BENCHMARKS:
+        print(f"running bench/{name}.py {arg or ''}...", flush=True)
+        result = _run_one(name, arg)
+        if arg is None:
+            results[name] = result
+        else:
+            results.setdefault(name, {})[arg] = result
     peak = results["matmul"]["gflops_fp32"]
     for step in results["train_steps"].values():
         step["mfu"] = step["gflop_per_step"] / step["seconds_per_step"] / peak

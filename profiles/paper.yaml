@@ -14,7 +14,9 @@ datasets:
     width: 768
     seed: 11
     splits: {train: 2975, snippets: 2975, test: 500}
-    options: {}
+    options:
+      keep_top: 0.75     # rows kept from the top: the bottom quarter shows the car hood (as vid2depth)
+      snippet_skip: 1
   k:
     source: kitti_raw
     root: data/raw/kitti_raw
@@ -22,7 +24,15 @@ datasets:
     width: 416
     seed: 12
     splits: {snippets: 40000, test: 200, test_depth: 697, odom_09: 1591, odom_10: 1201}
-    options: {}
+    options:             # split lists: see README, "Real datasets", for where each is published
+      eigen_test_files: data/raw/splits/eigen_test_files.txt
+      test_scenes: data/raw/splits/test_scenes_eigen.txt
+      static_frames: data/raw/splits/static_frames.txt
+      odometry_root: data/raw/kitti_odometry
+      semantics_root: data/raw/kitti_semantics
+      use_image_03: false
+      snippet_skip: 1
+      snippet_stride: 1
   sn:
     source: scannet
     root: data/raw/scannet
@@ -30,7 +40,13 @@ datasets:
     width: 768
     seed: 13
     splits: {train: 19466, snippets: 20000, test: 5436}
-    options: {}
+    options:
+      train_scenes: data/raw/splits/scannetv2_train.txt
+      val_scenes: data/raw/splits/scannetv2_val.txt
+      sequences_root: data/raw/scannet/scans
+      snippet_every: 100     # one snippet every 100 frames (paper)
+      snippet_skip: 10       # 10 frames between snippet frames (paper)
+      color_size: [1296, 968]
   sun:
     source: sunrgbd
     root: data/raw/sunrgbd
@@ -38,7 +54,7 @@ datasets:
     width: 768
     seed: 14
     splits: {train: 5285, test: 5050}
-    options: {}
+    options: {}          # seg_mat, meta_mat, split_mat: the toolbox files, if moved from under root
 
 models:
   dispnet: {width: 1.0, init: null}

@@ -109,3 +109,15 @@ def test_missing_file_and_bad_yaml(tmp_path):
     bad.write_text("seed: [1, 2\n")
     with pytest.raises(ConfigError, match="not valid YAML"):
         load_params(bad)
+
+
+def test_paper_profile_options_are_the_ones_its_real_adapters_take():
+    from bss.data import cityscapes, kitti, scannet, sunrgbd
+    from bss.data.realio import check_options
+
+    adapters = {"kitti_raw": kitti, "cityscapes": cityscapes, "scannet": scannet, "sunrgbd": sunrgbd}
+    params = load_params(ROOT / "profiles" / "paper.yaml")
+    for name, cfg in params.datasets.items():
+        module = adapters[cfg.source]
+        options = check_options(name, cfg.source, cfg.options, module.DEFAULTS)
+        assert set(options) >= set(cfg.options), name

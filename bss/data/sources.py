@@ -8,7 +8,7 @@ from __future__ import annotations
 import functools
 
 from bss.config import ConfigError
-from bss.data import synthetic
+from bss.data import cityscapes, kitti, scannet, sunrgbd, synthetic
 from bss.data.classes import CLASSES
 from bss.data.snippets import SplitSource
 
@@ -53,4 +53,5 @@ def synthetic_source(ds: str, cfg) -> tuple[tuple[str, ...], dict[str, SplitSour
     return CLASSES[world], splits
 
 
-SOURCES = {"synthetic": synthetic_source}
+SOURCES = {"synthetic": synthetic_source, "kitti_raw": kitti.kitti_splits, "cityscapes": cityscapes.cityscapes_splits,
+           "scannet": scannet.scannet_splits, "sunrgbd": sunrgbd.sunrgbd_splits}

@@ -1,0 +1,134 @@
+"""Cityscapes adapter (source `cityscapes`): gtFine labeled frames and 3-frame sequence snippets.
+
+Splits (REFERENCE.md §5):
+- train: gtFine/train frames, label ids -> the 11 classes; depth from disparity/ when that folder exists.
+- test: the same for gtFine/val (the paper tests on the validation set).
+- snippets: for each gtFine/train frame (the 20th, index 19, of its 30-frame clip) the frames
+  `snippet_skip` before and after it from leftImg8bit_sequence/train.
+Every image keeps its top `keep_top` share of rows (the car hood fills the bottom; vid2depth keeps 75%),
+then is resized to (height, width). Cropping rows from the top edge leaves fx, fy, cx, cy unchanged, so the
+intrinsics are scaled once, by the resize (vid2depth also scales fy by the crop, which is wrong).
+"""
+from __future__ import annotations
+
+import functools
+import json
+from pathlib import Path
+
+import numpy as np
+
+from bss.data.classes import CITYSCAPES_11, CITYSCAPES_ID_TO_11, lut
+from bss.config import ConfigError
+from bss.data.realio import (DatasetError, check_options, check_splits, existing_dir, existing_file, int_option, limit,
+                             read_png, read_rgb, resize_frame, resize_nearest)
+from bss.data.snippets import Sample, SplitSource
+
+SOURCE = "cityscapes"
+SPLITS = ("train", "snippets", "test")
+DEFAULTS = {
+    "keep_top": 0.75,  # share of image rows kept from the top (the rest shows the car hood)
+    "snippet_skip": 1,  # frames between successive snippet frames
+}
+_GT_SPLIT = {"train": "train", "test": "val", "snippets": "train"}
+_LABELS = lut(CITYSCAPES_ID_TO_11)
+
+
+def read_camera(path: str | Path) -> tuple[np.ndarray, float]:
+    """camera/*.json -> ((3, 3) intrinsics at the full 2048x1024 image, stereo baseline in metres)."""
+    path = existing_file(path, "a Cityscapes camera json")
+    try:
+        camera = json.loads(path.read_text())
+        intrinsic, baseline = camera["intrinsic"], float(camera["extrinsic"]["baseline"])
+        K = np.array([[intrinsic["fx"], 0.0, intrinsic["u0"]], [0.0, intrinsic["fy"], intrinsic["v0"]],
+                      [0.0, 0.0, 1.0]], dtype=np.float64)
+    except (ValueError, KeyError, TypeError) as error:
+        raise DatasetError(f"{path}: expected JSON with intrinsic.fx/fy/u0/v0 and extrinsic.baseline "
+                           f"({type(error).__name__}: {error})") from None
+    return K, baseline
+
+
+def disparity_to_depth(raw: np.ndarray, baseline: float, fx: float) -> np.ndarray:
+    """Depth (H, W) float32 metres from a Cityscapes disparity PNG: d = (p - 1) / 256, p = 0 invalid;
+    depth = baseline * fx / d, 0 where there is no (positive) disparity."""
+    disparity = (raw.astype(np.float64) - 1.0) / 256.0
+    depth = np.zeros(raw.shape, dtype=np.float64)
+    valid = (raw > 0) & (disparity > 0)
+    depth[valid] = baseline * fx / disparity[valid]
+    return depth.astype(np.float32)
+
+
+def _crop_rows(height: int, keep_top: float) -> int:
+    return int(round(height * keep_top))
+
+
+def _frame(path: Path, K: np.ndarray, keep_top: float, height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+    image = read_rgb(path)
+    return resize_frame(image[: _crop_rows(image.shape[0], keep_top)], K, height, width)
+
+
+def load_labeled(ref: tuple, *, root: str, keep_top: float, with_depth: bool, height: int, width: int) -> Sample:
+    """(split, city, stem) -> one cropped, resized frame with labels and, with_depth, depth from disparity."""
+    split, city, stem = ref
+    base = Path(root)
+    K, baseline = read_camera(base / "camera" / split / city / f"{stem}_camera.json")
+    image, K_out = _frame(base / "leftImg8bit" / split / city / f"{stem}_leftImg8bit.png", K, keep_top, height, width)
+    label_path = base / "gtFine" / split / city / f"{stem}_gtFine_labelIds.png"
+    ids = read_png(label_path, np.uint8)
+    labels = resize_nearest(_LABELS[ids[: _crop_rows(ids.shape[0], keep_top)]], height, width)
+    depth = None
+    if with_depth:
+        raw = read_png(base / "disparity" / split / city / f"{stem}_disparity.png", np.uint16)
+        metres = disparity_to_depth(raw[: _crop_rows(raw.shape[0], keep_top)], baseline, K[0, 0])
+        depth = resize_nearest(metres, height, width)[None]
+    return Sample(images=image[None], intrinsics=K_out, poses=None, depth=depth, labels=labels[None])
+
+
+def load_snippet(ref: tuple, *, root: str, keep_top: float, height: int, width: int) -> Sample:
+    """(split, city, stem of the labeled frame, frame numbers) -> cropped, resized frames of its clip."""
+    split, city, stem, frames = ref
+    base = Path(root)
+    K, _ = read_camera(base / "camera" / split / city / f"{stem}_camera.json")
+    prefix = stem.rsplit("_", 1)[0]
+    folder = base / "leftImg8bit_sequence" / split / city
+    images = [_frame(folder / f"{prefix}_{f:06d}_leftImg8bit.png", K, keep_top, height, width) for f in frames]
+    return Sample(images=np.stack([im for im, _ in images]), intrinsics=images[0][1], poses=None, depth=None,
+                  labels=None)
+
+
+def list_labeled(root: Path, split: str) -> list[tuple[str, str, str]]:
+    """(split, city, stem) of every gtFine/<split>/<city>/<stem>_gtFine_labelIds.png."""
+    folder = existing_dir(root / "gtFine" / split, f"Cityscapes gtFine/{split}/<city>/*_gtFine_labelIds.png")
+    suffix = "_gtFine_labelIds.png"
+    refs = [(split, p.parent.name, p.name[: -len(suffix)]) for p in sorted(folder.glob(f"*/*{suffix}"))]
+    if not refs:
+        raise DatasetError(f"{folder}: no <city>/*{suffix} files")
+    return refs
+
+
+def cityscapes_splits(ds: str, cfg) -> tuple[tuple[str, ...], dict[str, SplitSource]]:
+    """SOURCES entry: (the 11 classes, {split: SplitSource}) for the splits named in `cfg.splits`."""
+    opts = check_options(ds, SOURCE, cfg.options, DEFAULTS)
+    check_splits(ds, SOURCE, cfg.splits, SPLITS)
+    keep_top, skip = opts["keep_top"], int_option(ds, opts, "snippet_skip", 1)
+    if isinstance(keep_top, bool) or not isinstance(keep_top, (int, float)) or not 0.0 < keep_top <= 1.0:
+        raise ConfigError(f"datasets.{ds}.options.keep_top: expected a share in (0, 1], got {keep_top!r}")
+    root = existing_dir(cfg.root, "Cityscapes with gtFine/, leftImg8bit/, camera/ ...")
+    splits = {}
+    for name in cfg.splits:
+        split = _GT_SPLIT[name]
+        refs = list_labeled(root, split)
+        if name == "snippets":
+            existing_dir(root / "leftImg8bit_sequence" / split, "Cityscapes leftImg8bit_sequence/ (the 30-frame clips)")
+            items = [(s, city, stem, (int(stem[-6:]) - skip, int(stem[-6:]), int(stem[-6:]) + skip))
+                     for s, city, stem in refs]
+            load = functools.partial(load_snippet, root=str(root), keep_top=keep_top, height=cfg.height,
+                                     width=cfg.width)
+            splits[name] = SplitSource(kind="snippets", items=limit(items, cfg.splits[name], "snippets"), load=load)
+        else:
+            for folder in ("leftImg8bit", "camera"):
+                existing_dir(root / folder / split, f"Cityscapes {folder}/{split}/<city>/ beside gtFine/{split}")
+            load = functools.partial(load_labeled, root=str(root), keep_top=keep_top,
+                                     with_depth=(root / "disparity" / split).is_dir(), height=cfg.height,
+                                     width=cfg.width)
+            splits[name] = SplitSource(kind="frames", items=limit(refs, cfg.splits[name], "frames"), load=load)
+    return CITYSCAPES_11, splits
