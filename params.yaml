@@ -46,7 +46,9 @@ models:            # width multipliers: 1.0 is the published architecture (READM
   # init: path of a local torchvision-format ResNet-50 state dict (.pth) to start the encoder from, or null
   # (the default trains from scratch; nothing is ever downloaded).
   dispnet: {width: 0.25, init: null}
-  posenet: {width: 0.25}
+  # output_scale: factor on the pose net's raw outputs. SfMLearner's 0.01 (profiles/paper.yaml) suits its long
+  # schedule; this short one must reach metric motion (the supervised depth is metric) in a few hundred steps.
+  posenet: {width: 0.25, output_scale: 0.1}
   adapnet: {width: 0.125, dropout: 0.5, init: null}
 
 supervise:         # stage 1: depth (L1 on inverse depth) + segmentation (cross-entropy), labeled frames
@@ -61,7 +63,7 @@ supervise:         # stage 1: depth (L1 on inverse depth) + segmentation (cross-
 bootstrap:         # stage 2 (and the self-supervised-only ablation, same hyper-parameters)
   steps: 300
   batch_size: 4
-  lr: 0.0002
+  lr: 0.00005      # the student fine-tunes supervised nets: vid2depth's 2e-4 (from scratch) drifted its depth more
   scale_max: 1.15
   checkpoint_every: 200
   log_every: 10

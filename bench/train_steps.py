@@ -54,12 +54,12 @@ def run(kind: str) -> dict:
         seg = build_model("adapnet", **seg_cfg)
         seg.set_dropout(False)
         nets = {"depth": build_model("dispnet", width=m.dispnet.width), "seg": seg,
-                "pose": build_model("posenet", width=m.posenet.width)}
+                "pose": build_model("posenet", width=m.posenet.width, output_scale=m.posenet.output_scale)}
         loss = BootstrapLoss(params.resolved_weights("cs2k"), freeze(build_model("dispnet", width=m.dispnet.width)),
                              freeze(build_model("adapnet", **seg_cfg)))
     elif kind == "selfsup":
         nets = {"depth": build_model("dispnet", width=m.dispnet.width),
-                "pose": build_model("posenet", width=m.posenet.width)}
+                "pose": build_model("posenet", width=m.posenet.width, output_scale=m.posenet.output_scale)}
         loss = BootstrapLoss(params.resolved_weights("cs2k", only=SELFSUP_TERMS))
     else:
         raise ValueError(f"kind: expected supervised, bootstrap or selfsup, got {kind!r}")

@@ -134,6 +134,7 @@ class NetConfig(_Node):
     width: float  # channel multiplier; 1.0 = the published architecture
     dropout: float | None = None  # AdapNet++ only
     init: str | None = None  # local torchvision-format ResNet-50 state dict, or None
+    output_scale: float | None = None  # pose net only: factor on its raw outputs (SfMLearner: 0.01)
 
 
 @dataclass(frozen=True)
@@ -323,6 +324,8 @@ class _Parser:
             if dropout >= 1:
                 self.fail(f"{key}.dropout", f"must be in [0, 1), got {dropout}")
             cfg["dropout"] = dropout
+        if "output_scale" in optional:
+            cfg["output_scale"] = self.number(d.get("output_scale", 0.01), f"{key}.output_scale", positive=True)
         init = d.get("init")
         if init is not None:
             if not isinstance(init, str):
@@ -333,7 +336,7 @@ class _Parser:
     def models(self, value: Any) -> ModelsConfig:
         d = self.mapping(value, "models", ("dispnet", "posenet", "adapnet"))
         return ModelsConfig(dispnet=self.net(d["dispnet"], "models.dispnet", ("init",)),
-                            posenet=self.net(d["posenet"], "models.posenet", ()),
+                            posenet=self.net(d["posenet"], "models.posenet", ("output_scale",)),
                             adapnet=self.net(d["adapnet"], "models.adapnet", ("dropout", "init")))
 
     def schedule(self, value: Any, key: str) -> ScheduleConfig:

@@ -46,7 +46,7 @@ models:            # width multipliers: 1.0 is the published architecture (READM
   # init: path of a local torchvision-format ResNet-50 state dict (.pth) to start the encoder from, or null
   # (the default trains from scratch; nothing is ever downloaded).
   dispnet: {width: 0.125, init: null}
-  posenet: {width: 0.125}
+  posenet: {width: 0.125, output_scale: 0.1}
   adapnet: {width: 0.0625, dropout: 0.5, init: null}
 
 supervise:         # stage 1: depth (L1 on inverse depth) + segmentation (cross-entropy), labeled frames

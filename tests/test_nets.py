@@ -337,3 +337,27 @@ def test_width_one_parameter_counts():
     assert abs(_count(adap) - 30.2e6) < 0.01 * 30.2e6
     backbone = sum(p.numel() for n, p in adap.named_parameters() if n.startswith(("conv1.", "bn1.", "layer")))
     assert backbone == 25_557_032 - 2048 * 1000 - 1000
+
+
+def test_disparity_heads_start_inside_the_sigmoids_working_range():
+    from bss.nets.dispnet import DISP_BIAS_INIT
+
+    torch.manual_seed(0)
+    expected = 10 * torch.sigmoid(torch.tensor(DISP_BIAS_INIT)) + 0.01  # 0.30: depth 3.3 m
+    grey = DispNet(width=0.125)(torch.full((1, 3, 64, 128), 0.5))  # normalises to 0: zero features
+    assert torch.allclose(grey.disps[3], expected.expand_as(grey.disps[3]), atol=1e-5)  # coarsest: its bias
+    for disp in DispNet(width=0.125)(torch.rand(2, 3, 64, 128)).disps:
+        assert 0.1 < disp.min() and disp.max() < 1.0  # far from both flat tails (0.01 and 10.01)
+
+
+def test_pose_output_scale_multiplies_the_raw_output_and_is_checked_on_load(tmp_path):
+    torch.manual_seed(0)
+    small, large = PoseNet(width=0.125), PoseNet(width=0.125, output_scale=0.1)
+    large.load_state_dict(small.state_dict())
+    frames = torch.rand(2, 3, 3, 64, 128)
+    assert torch.allclose(large(frames), 10 * small(frames), atol=1e-7)
+    path = tmp_path / "pose.pt"
+    save_model(path, large, "posenet", {"width": 0.125, "output_scale": 0.1})
+    assert load_model(path, "posenet")[0].output_scale == 0.1
+    with pytest.raises(CheckpointError, match="output_scale=0.1.*expected output_scale=0.01"):
+        load_model(path, "posenet", {"width": 0.125})

@@ -182,6 +182,9 @@ def test_bootstrap_student_moves_away_from_the_teacher_which_stays_frozen(chain)
         assert not same(*states(boot / student, frozen / teacher)), student
     record = json.loads((frozen / "teacher.json").read_text())
     assert record["source"]["seg"]["sha256"] == file_sha256(chain["models"] / "supervise_cs" / "seg.pt")
+    student, teacher = states(boot / "seg.pt", frozen / "teacher_seg.pt")
+    running = [k for k in teacher if k.endswith(("running_mean", "running_var"))]
+    assert running and all(torch.equal(student[k], teacher[k]) for k in running)  # BN statistics kept
     config = json.loads((boot / "config.json").read_text())
     assert config["weights"] == TINY.resolved_weights("cs2cs").as_dict()
     assert terms_logged(chain["live"] / "bootstrap_cs2cs") == {"loss", *TERM_NAMES}
@@ -241,3 +244,13 @@ def test_interrupted_bootstrap_resumes_to_the_uninterrupted_weights(chain, tmp_p
     assert not (tmp_path / "boot.state").exists()  # a completed run leaves no resume state behind
     for name in ("depth.pt", "seg.pt", "pose.pt"):
         assert same(*states(tmp_path / "boot" / name, chain["models"] / "bootstrap_cs2cs" / name)), name
+
+
+def test_depth_l1_ignores_pixels_without_depth_or_beyond_dispnets_range():
+    from bss.nets.dispnet import MAX_DEPTH
+    from bss.train.supervised import depth_l1_loss
+
+    depth = torch.tensor([[[[2.0, 0.0], [4.0, 2 * MAX_DEPTH]]]])  # (1, 1, 2, 2): two usable pixels
+    disp = torch.full((1, 1, 2, 2), 0.25)
+    # |0.25 - 0.5| and |0.25 - 0.25| over the 2 usable pixels, one scale
+    assert depth_l1_loss([disp], depth).item() == pytest.approx(0.125)

@@ -23,10 +23,13 @@ __all__ = ["AdapNetPP", "CheckpointError", "DepthOutput", "DispNet", "PoseNet", 
            "load_model", "save_model"]
 
 ARCHS: dict[str, type[nn.Module]] = {"dispnet": DispNet, "posenet": PoseNet, "adapnet": AdapNetPP}
-# Constructor keys that change the tensors' shapes: a checkpoint must agree with the caller on these.
-STRUCTURAL = {"dispnet": ("width",), "posenet": ("width", "num_source"), "adapnet": ("num_classes", "width")}
-OPTIONS = {"dispnet": ("width",), "posenet": ("width", "num_source"), "adapnet": ("num_classes", "width", "dropout")}
-DEFAULTS = {"dispnet": {"width": 1.0}, "posenet": {"width": 1.0, "num_source": 2},
+# Constructor keys that change the tensors' shapes (or, for output_scale, their meaning): a checkpoint must
+# agree with the caller on these.
+STRUCTURAL = {"dispnet": ("width",), "posenet": ("width", "num_source", "output_scale"),
+              "adapnet": ("num_classes", "width")}
+OPTIONS = {"dispnet": ("width",), "posenet": ("width", "num_source", "output_scale"),
+           "adapnet": ("num_classes", "width", "dropout")}
+DEFAULTS = {"dispnet": {"width": 1.0}, "posenet": {"width": 1.0, "num_source": 2, "output_scale": 0.01},
             "adapnet": {"width": 1.0, "dropout": 0.5}}
 RESNET_PREFIXES = ("conv1.", "bn1.", "layer1.", "layer2.", "layer3.", "layer4.")
 

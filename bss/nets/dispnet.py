@@ -7,7 +7,8 @@ coarser disparity]. Inverse depth `10 * sigmoid(x) + 0.01` is predicted at the l
 (scales 3..0). The paper adds the outlier mask O (SfMLearner's explainability mask, there a pose-net branch)
 as a one-channel sigmoid head beside each of those four disparity heads.
 
-No normalisation layers, ReLU activations, Xavier-uniform weights and zero biases, as in SfMLearner.
+No normalisation layers, ReLU activations, Xavier-uniform weights and zero biases, as in SfMLearner, except
+the disparity heads' biases (DISP_BIAS_INIT below).
 """
 from __future__ import annotations
 
@@ -22,6 +23,10 @@ ENCODER_KERNELS = (7, 5, 3, 3, 3, 3, 3)
 DECODER_CHANNELS = (512, 512, 256, 128, 64, 32, 16)
 NUM_SCALES = 4
 DISP_ALPHA, DISP_BETA = 10.0, 0.01  # SfMLearner: disp = 10 * sigmoid(x) + 0.01, so disp in (0.01, 10.01)
+MAX_DEPTH = 1.0 / DISP_BETA  # the farthest depth the network can express (100 m)
+# The disparity heads start at inverse depth 0.30 (3.3 m) instead of sigmoid(0) -> 5.0 (0.2 m): from 5.0 a
+# supervised L1 step overshoots into the sigmoid's flat tail, where the heads stop learning (seen here).
+DISP_BIAS_INIT = -3.5
 MIN_CHANNELS = 4
 SIZE_MULTIPLE = 16
 
@@ -104,6 +109,8 @@ class DispNet(nn.Module):
             if isinstance(m, (nn.Conv2d, nn.ConvTranspose2d)):
                 nn.init.xavier_uniform_(m.weight)
                 nn.init.zeros_(m.bias)
+        for i in range(1, NUM_SCALES + 1):
+            nn.init.constant_(getattr(self, f"predict_disp{i}").bias, DISP_BIAS_INIT)
 
     def forward(self, img: torch.Tensor) -> DepthOutput:
         """Inverse depth and outlier mask at scales 0..3; img (B, 3, H, W) in [0, 1]."""

@@ -14,7 +14,7 @@ from bss.nets.dispnet import check_image, scale_channels
 
 CHANNELS = (16, 32, 64, 128, 256, 256, 256)
 KERNELS = (7, 5, 3, 3, 3, 3, 3)
-POSE_SCALE = 0.01  # SfMLearner keeps the raw outputs small at initialisation
+POSE_SCALE = 0.01  # SfMLearner's default output scale: keeps the raw outputs small at initialisation
 
 
 class PoseNet(nn.Module):
@@ -28,8 +28,11 @@ class PoseNet(nn.Module):
     T_{centre->source} for the sources in snippet order (SfMLearner's Euler convention, see bss.geometry).
     """
 
-    def __init__(self, width: float = 1.0, num_source: int = 2):
+    def __init__(self, width: float = 1.0, num_source: int = 2, output_scale: float = POSE_SCALE):
         super().__init__()
+        if output_scale <= 0:
+            raise ValueError(f"output_scale: expected a positive factor, got {output_scale}")
+        self.output_scale = output_scale
         if width <= 0:
             raise ValueError(f"width: expected a positive multiplier, got {width}")
         if num_source < 1:
@@ -58,4 +61,4 @@ class PoseNet(nn.Module):
         x = (frames[:, order] - 0.5) / 0.5  # SfMLearner's input normalisation
         x = x.flatten(1, 2)  # (B, 3T, H, W)
         pose = self.pose_pred(self.encoder(x)).mean(dim=(2, 3))  # (B, 6 (T-1))
-        return POSE_SCALE * pose.view(-1, self.num_source, 6)
+        return self.output_scale * pose.view(-1, self.num_source, 6)

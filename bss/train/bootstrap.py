@@ -4,8 +4,8 @@ self-supervised-only ablation (Table III).
 - Student: depth and segmentation networks start from the supervised weights; the ego-motion network starts
   fresh. All three train together on unlabeled 3-frame snippets with the seven losses of
   `bss.losses.snippet_loss` (L_sc's geometry is detached inside the loss, so it trains segmentation only).
-- AdapNet++ dropout is off (§III-D); BatchNorm layers of the student stay in train mode (batch statistics,
-  running averages updated on the new snippets), as in stage 1.
+- AdapNet++ dropout is off (§III-D); the student's BatchNorm layers normalise with the supervised running
+  statistics (see `freeze_batchnorm_statistics`); DispNet and the pose net have no normalisation layers.
 - Teacher: copies of the supervised networks, frozen (eval mode: running BatchNorm statistics, no dropout;
   requires_grad off; run under torch.no_grad). Its predictions are computed on the fly, not precomputed:
   the snippets are randomly scaled and cropped anew every epoch (seeded by (seed, epoch, index)), the priors
@@ -127,6 +127,18 @@ class BootstrapLoss:
         return snippet_loss(terms, self.weights)
 
 
+def freeze_batchnorm_statistics(net: nn.Module) -> None:
+    """Normalise with the supervised stage's running statistics while the affine parameters keep training.
+
+    The usual way to fine-tune a BatchNorm network on small batches (4 snippets here); it also makes the
+    student equal its teacher at step 0, so that the prior losses start at 0 (with batch statistics they
+    started near 0.5 per pixel on the default run, an offset the semantic prior then fought).
+    """
+    for module in net.modules():
+        if isinstance(module, nn.modules.batchnorm._BatchNorm):
+            module.eval()
+
+
 def freeze_checkpoint(checkpoint_dir: str | Path, out_dir: str | Path, dataset: str) -> dict[str, Any]:
     """Stage freeze_<dataset>: the supervised checkpoint as the teacher (weights only) + teacher.json.
 
@@ -168,7 +180,7 @@ def _common_config(stage: str, exp: str, data_dir: Path, schedule: ScheduleConfi
     return {"stage": stage, "experiment": exp, "data": str(data_dir),
             "data_manifest_sha256": file_sha256(data_dir / MANIFEST), "weights": weights.as_dict(),
             "schedule": dataclasses.asdict(schedule), "seed": seed, "world_size": world_size,
-            "optimizer": "Adam", "batchnorm": "student in train mode"}
+            "optimizer": "Adam"}
 
 
 def run_bootstrap(*, exp: str, data_dir: str | Path, init_dir: str | Path, teacher_dir: str | Path,
@@ -184,12 +196,13 @@ def run_bootstrap(*, exp: str, data_dir: str | Path, init_dir: str | Path, teach
     check_teacher_source(teacher_dir, init_dir)
     depth_cfg = {"width": models.dispnet.width}
     seg_cfg = {"num_classes": num_classes, "width": models.adapnet.width, "dropout": models.adapnet.dropout}
-    pose_cfg = {"width": models.posenet.width}
+    pose_cfg = {"width": models.posenet.width, "output_scale": models.posenet.output_scale}
     depth, _ = load_model(init_dir / STUDENT_FILES["depth"], "dispnet", depth_cfg)
     seg, seg_meta = load_model(init_dir / STUDENT_FILES["seg"], "adapnet", seg_cfg)
     teacher_depth = freeze(load_model(teacher_dir / TEACHER_FILES["depth"], "dispnet", depth_cfg)[0])
     teacher_seg = freeze(load_model(teacher_dir / TEACHER_FILES["seg"], "adapnet", seg_cfg)[0])
     seg.set_dropout(False)  # paper §III-D: S must be at its best inside L_sc
+    freeze_batchnorm_statistics(seg)
     data = _snippets(data_dir, schedule, seed)
     runtime = init_runtime(device)
     try:
@@ -203,6 +216,7 @@ def run_bootstrap(*, exp: str, data_dir: str | Path, init_dir: str | Path, teach
             "init": {name: file_record(init_dir / f) for name, f in STUDENT_FILES.items()},
             "teacher": json.loads((teacher_dir / TEACHER_JSON).read_text()),
             "dropout": "off in the student (AdapNet++ set_dropout(False))",
+            "batchnorm": "student normalises with the supervised running statistics; affine parameters train",
         }
         if runtime.is_main:
             write_json(out_dir / "config.json", {**config, "device": runtime.device.type})
@@ -237,7 +251,8 @@ def run_selfsup(*, exp: str, data_dir: str | Path, out_dir: str | Path, live_dir
     runtime = init_runtime(device)
     try:
         torch.manual_seed(seed)
-        depth_cfg, pose_cfg = {"width": dispnet.width}, {"width": posenet.width}
+        depth_cfg = {"width": dispnet.width}
+        pose_cfg = {"width": posenet.width, "output_scale": posenet.output_scale}
         depth = build_model("dispnet", **depth_cfg, init=dispnet.init)
         pose = build_model("posenet", **pose_cfg)
         config = {

@@ -28,6 +28,7 @@ from bss.data.classes import CLASSES, VOID
 from bss.data.snippets import MANIFEST, SnippetDataset, read_manifest
 from bss.nets import build_model, save_model
 from bss.nets.adapnet import LOSS_WEIGHTS
+from bss.nets.dispnet import MAX_DEPTH
 from bss.train.loop import (
     TrainResult,
     close_runtime,
@@ -51,14 +52,14 @@ def depth_l1_loss(disps: list[torch.Tensor], depth: torch.Tensor) -> torch.Tenso
         disps: list of (B, 1, Hs, Ws) predicted inverse depth, finest first.
         depth: (B, 1, H, W) measured depth in metres, 0 where there is none.
     Returns:
-        scalar: sum over scales of the mean |disp - 1/depth| over measured pixels.
+        scalar: sum over scales of the mean |disp - 1/depth| over measured pixels nearer than MAX_DEPTH.
     """
     if depth.dim() != 4 or depth.shape[1] != 1:
         raise ValueError(f"depth: expected shape (B, 1, H, W), got {tuple(depth.shape)}")
     for s, d in enumerate(disps):
         if d.dim() != 4 or d.shape[:2] != depth.shape[:2]:
             raise ValueError(f"disps[{s}]: expected shape ({depth.shape[0]}, 1, Hs, Ws), got {tuple(d.shape)}")
-    valid = (depth > 0).float()
+    valid = ((depth > 0) & (depth < MAX_DEPTH)).float()  # no measurement, or beyond what DispNet can express
     target = valid / depth.clamp_min(1e-6)  # 1/depth where measured, 0 elsewhere (masked out below)
     count = valid.sum().clamp_min(1.0)  # a tensor, not .item(): no host sync in the training step
     total = depth.new_zeros(())
