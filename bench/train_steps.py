@@ -6,6 +6,7 @@ Model FLOP utilisation is computed by bench/__main__.py against the matmul rate 
 from __future__ import annotations
 
 import torch
+from torch.utils.flop_counter import FlopCounterMode
 
 from bench.common import peak_rss_mib, seconds_per_call
 from bss.config import load_params
@@ -32,7 +33,7 @@ def _measure(nets: dict, loss_fn, batch: dict, items: int, unit: str) -> dict:
         optimizer.step()
 
     step()
-    with torch.utils.flop_counter.FlopCounterMode(display=False) as counter:
+    with FlopCounterMode(display=False) as counter:
         step()
     seconds = seconds_per_call(step, warmup=2, repeats=7)
     return {"seconds_per_step": seconds, "gflop_per_step": counter.get_total_flops() / 1e9,
