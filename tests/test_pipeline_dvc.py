@@ -64,7 +64,7 @@ def test_repro_runs_every_stage_and_writes_the_tables(project):
     for n in (1, 2, 3, 4):
         assert (work / "reports" / "tables" / f"table{n}.md").read_text().count("|") > 10
     metrics = json.loads((work / "reports" / "metrics" / "cs2k.json").read_text())
-    assert 0.0 <= metrics["boot_miou"] <= 1.0 or 0.0 <= metrics["boot_miou"] <= 100.0
+    assert 0.0 <= metrics["boot_miou"] <= 100.0 and metrics["boot_ate09_mean"] > 0  # IoU in percent
 
 
 def _covered(key: str, declared: list[str]) -> bool:
