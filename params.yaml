@@ -58,7 +58,9 @@ supervise:         # stage 1: depth (L1 on inverse depth) + segmentation (cross-
   scale_max: 1.15  # random scale-and-crop augmentation: zoom in [1, scale_max], crop back
   checkpoint_every: 200
   log_every: 10
-  workers: 1
+  # DataLoader processes. 0 on 2 cores: loading takes ~2.5 ms per item, while a worker would take a core
+  # from the training step (measured: 1 thread 0.54 s, 2 threads 0.32 s per bootstrapped step).
+  workers: 0
 
 bootstrap:         # stage 2 (and the self-supervised-only ablation, same hyper-parameters)
   steps: 300
@@ -67,7 +69,7 @@ bootstrap:         # stage 2 (and the self-supervised-only ablation, same hyper-
   scale_max: 1.15
   checkpoint_every: 200
   log_every: 10
-  workers: 1
+  workers: 0
 
 # Loss weights (paper §III-D), named after the losses. These are the defaults every experiment inherits;
 # experiments.<exp>.weights holds only what that experiment changes. All losses are means over pixels.

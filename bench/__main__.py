@@ -13,7 +13,8 @@ import torch
 
 # (module, argument of its run()); each runs in a fresh process.
 BENCHMARKS = (("matmul", None), ("train_steps", "supervised"), ("train_steps", "bootstrap"),
-              ("train_steps", "selfsup"), ("view_synthesis", None), ("render", None), ("evaluation", None))
+              ("train_steps", "selfsup"), ("networks", None), ("view_synthesis", None), ("render", None),
+              ("evaluation", None))
 OUT = Path("reports/bench.json")
 
 
@@ -45,6 +46,8 @@ def main() -> None:
     peak = results["matmul"]["gflops_fp32"]
     for step in results["train_steps"].values():
         step["mfu"] = step["gflop_per_step"] / step["seconds_per_step"] / peak
+    for net in results["networks"]["networks"].values():
+        net["mfu"] = net["gflop"] / net["seconds"] / peak
     vs = results["view_synthesis"]
     vs["speedup"] = vs["reference_seconds"] / vs["fast_seconds"]
     OUT.parent.mkdir(parents=True, exist_ok=True)
@@ -58,6 +61,9 @@ def summary(r: dict) -> str:
     for name, s in r["train_steps"].items():
         lines.append(f"{name:>12} step: {s['items_per_second']:.2f} {s['unit']}/s, "
                      f"{s['gflop_per_step']:.2f} GFLOP/step, MFU {s['mfu']:.2f}, peak RSS {s['peak_rss_mib']:.0f} MiB")
+    nets = r["networks"]
+    lines.append(f"networks alone ({nets['batch']}): " + ", ".join(
+        f"{name} {n['seconds'] * 1e3:.0f} ms MFU {n['mfu']:.2f}" for name, n in nets["networks"].items()))
     vs = r["view_synthesis"]
     lines.append(f"view synthesis: fast {vs['fast_seconds'] * 1e3:.1f} ms vs reference "
                  f"{vs['reference_seconds'] * 1e3:.1f} ms per snippet batch ({vs['speedup']:.2f}x)")

@@ -23,3 +23,18 @@ def seconds_per_call(fn: Callable[[], object], warmup: int = 2, repeats: int = 5
         fn()
         times.append(time.perf_counter() - start)
     return sorted(times)[len(times) // 2]
+
+
+def interleaved_seconds(fns: dict[str, Callable[[], object]], warmup: int = 2, repeats: int = 15) -> dict[str, float]:
+    """Median wall time of each function, the calls taking turns, so that a slow spell of a shared machine
+    hits every function alike and their ratio stays fair."""
+    for _ in range(warmup):
+        for fn in fns.values():
+            fn()
+    times: dict[str, list[float]] = {name: [] for name in fns}
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            start = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - start)
+    return {name: sorted(t)[len(t) // 2] for name, t in times.items()}

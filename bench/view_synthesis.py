@@ -2,9 +2,10 @@
 directed pairs, forward and backward) against the plain per-scale, per-pair reference in the same run."""
 import torch
 
-from bench.common import peak_rss_mib, seconds_per_call
+from bench.common import interleaved_seconds, peak_rss_mib
 from bench.reference_view_synthesis import reference_view_synthesis
 from bss.losses import SnippetTerms, view_synthesis_terms
+from bss.train.loop import set_cpu_allocator
 
 
 def make_batch(b: int = 4, h: int = 64, w: int = 192, classes: int = 11, seed: int = 0) -> SnippetTerms:
@@ -24,14 +25,19 @@ def make_batch(b: int = 4, h: int = 64, w: int = 192, classes: int = 11, seed: i
                         probs=probs)
 
 
-def _step(fn, batch):
-    terms = fn(batch)
+def _step(fn, batch: SnippetTerms) -> None:
+    # A fresh SnippetTerms per call, as in training: its image pyramid is not carried over from the last call.
+    fresh = SnippetTerms(images=batch.images, K=batch.K, disp=batch.disp, mask=batch.mask, poses=batch.poses,
+                         probs=batch.probs)
+    terms = fn(fresh)
     sum(terms.values()).backward(retain_graph=True)
 
 
 def run() -> dict:
+    set_cpu_allocator()  # as the training loop does on CPU
     batch = make_batch()
-    fast = seconds_per_call(lambda: _step(view_synthesis_terms, batch), repeats=9)
-    reference = seconds_per_call(lambda: _step(reference_view_synthesis, batch), repeats=9)
-    return {"fast_seconds": fast, "reference_seconds": reference, "batch": "4 snippets, 64x192, 11 classes",
-            "threads": torch.get_num_threads(), "peak_rss_mib": peak_rss_mib()}
+    seconds = interleaved_seconds({"fast": lambda: _step(view_synthesis_terms, batch),
+                                   "reference": lambda: _step(reference_view_synthesis, batch)})
+    return {"fast_seconds": seconds["fast"], "reference_seconds": seconds["reference"],
+            "batch": "4 snippets, 64x192, 11 classes", "threads": torch.get_num_threads(),
+            "peak_rss_mib": peak_rss_mib()}

@@ -167,7 +167,7 @@ def project(points: torch.Tensor, K: torch.Tensor, T: torch.Tensor) -> torch.Ten
     z = cam[:, 2:3]
     xy = cam[:, :2] / z.clamp_min(MIN_DEPTH)  # clamp keeps the rejected branch finite (no NaN gradients)
     xy = torch.where(z > MIN_DEPTH, xy, torch.full_like(xy, _OUTSIDE))
-    return xy.reshape(b, 2, h, w).permute(0, 2, 3, 1)
+    return xy.reshape(b, 2, h, w).permute(0, 2, 3, 1).contiguous()  # grid_sample reads (x, y) pairs
 
 
 def bilinear_sample(src: torch.Tensor, coords: torch.Tensor) -> torch.Tensor:

@@ -21,8 +21,8 @@ Conventions:
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, field
+from typing import Any, Callable
 
 import torch
 import torch.nn.functional as F
@@ -110,18 +110,48 @@ def photometric_loss(
 
 
 def _box3(x: torch.Tensor) -> torch.Tensor:
-    """3x3 local mean with reflection padding; (N, C, H, W) -> (N, C, H, W)."""
-    return F.avg_pool2d(F.pad(x, (1, 1, 1, 1), mode="reflect"), kernel_size=3, stride=1)
+    """3x3 local mean with reflection padding; (N, C, H, W) -> (N, C, H, W), contiguous.
+
+    A depthwise convolution in channels-last layout rather than avg_pool2d: on 2 CPU cores about 4x faster
+    forward and backward at these sizes (the plain reference of bench/view_synthesis.py keeps avg_pool2d).
+    The result is made contiguous again: elementwise ops that mix layouts take a slow path.
+    """
+    c = x.shape[1]
+    padded = F.pad(x, (1, 1, 1, 1), mode="reflect").contiguous(memory_format=torch.channels_last)
+    return F.conv2d(padded, x.new_full((c, 1, 3, 3), 1.0 / 9.0), groups=c).contiguous()
 
 
-def _ssim_from_moments(mu_x, xx, mu_y, yy, xy) -> torch.Tensor:
-    """SSIM from the local means of x, y, x^2, y^2 and xy (split out so the target's moments can be reused)."""
-    var_x = xx - mu_x * mu_x
-    var_y = yy - mu_y * mu_y
-    cov = xy - mu_x * mu_y
-    num = (2 * mu_x * mu_y + SSIM_C1) * (2 * cov + SSIM_C2)
-    den = (mu_x * mu_x + mu_y * mu_y + SSIM_C1) * (var_x + var_y + SSIM_C2)
-    return num / den
+@dataclass(frozen=True)
+class _TargetStats:
+    """What SSIM needs of the target x alone: 2 mu_x, mu_x^2 + c1 and sigma_x^2 + c2, each (N, C, H, W).
+
+    Computed once per frame and reused by every pair that has the frame as its target.
+    """
+
+    two_mu: torch.Tensor
+    mu_sq_c1: torch.Tensor
+    var_c2: torch.Tensor
+
+    @classmethod
+    def of(cls, x: torch.Tensor) -> "_TargetStats":
+        mu, xx = _box3(torch.cat([x, x * x], dim=1)).chunk(2, dim=1)
+        mu_sq = mu * mu
+        return cls(2.0 * mu, mu_sq + SSIM_C1, xx - mu_sq + SSIM_C2)
+
+    def map(self, f: Callable[[torch.Tensor], torch.Tensor]) -> "_TargetStats":
+        return _TargetStats(f(self.two_mu), f(self.mu_sq_c1), f(self.var_c2))
+
+
+def _ssim_against(stats: _TargetStats, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """SSIM(x, y) from the target's precomputed stats; x, y: (N, C, H, W) -> (N, C, H, W).
+
+    With p = 2 mu_x mu_y and q = mu_y^2: SSIM = (p + c1)(2 s_xy - p + c2) / ((mu_x^2 + c1 + q)(s_x^2 + c2 + s_y^2)),
+    where 2 s_xy = 2 E[xy] - p and s_y^2 = E[y^2] - q.
+    """
+    mu_y, yy, xy = _box3(torch.cat([y, y * y, x * y], dim=1)).chunk(3, dim=1)
+    p = stats.two_mu * mu_y
+    q = mu_y * mu_y
+    return (p + SSIM_C1) * (2.0 * xy - p + SSIM_C2) / ((stats.mu_sq_c1 + q) * (stats.var_c2 + yy - q))
 
 
 def ssim(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
@@ -136,9 +166,8 @@ def ssim(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     _check_like("y", y, x, "x")
     if x.shape[2] < 2 or x.shape[3] < 2:
         raise ValueError(f"x: SSIM's reflection padding needs H, W >= 2, got {tuple(x.shape)}")
-    # Hand-written: kornia.metrics.ssim uses an 11x11 Gaussian window; the paper uses a 3x3 box. All five
-    # local moments come from one pooling call.
-    return _ssim_from_moments(*_box3(torch.cat([x, x * x, y, y * y, x * y], dim=1)).chunk(5, dim=1))
+    # Hand-written: kornia.metrics.ssim uses an 11x11 Gaussian window; the paper uses a 3x3 box.
+    return _ssim_against(_TargetStats.of(x), x, y)
 
 
 def ssim_loss(
@@ -277,6 +306,14 @@ class SnippetTerms:
     probs: list[torch.Tensor] | None = None
     teacher_disp: list[torch.Tensor] | None = None
     teacher_probs: list[torch.Tensor] | None = None
+    _pyramid: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    def images_at(self, size: tuple[int, int]) -> torch.Tensor:
+        """The frames at (Hs, Ws): (B, 3, 3, Hs, Ws), area-downsampled once and shared by every loss."""
+        size = tuple(size)
+        if size not in self._pyramid:
+            self._pyramid[size] = _resized(self.images, size)
+        return self._pyramid[size]
 
     def __post_init__(self) -> None:
         _check("images", self.images, (None, NUM_FRAMES, 3, None, None), "(B, 3, 3, H, W)")
@@ -319,14 +356,29 @@ class SnippetTerms:
             _check_like(f"{name}[{s}]", v, r, f"{ref_name}[{s}]")
 
 
+# Frame of each directed pair t1->t2, t2->t1, t2->t3, t3->t2: its target t and its source t'.
+_TARGET_FRAMES = (0, 1, 1, 2)
+_SOURCE_FRAMES = (1, 0, 2, 1)
+_index_cache: dict[tuple[tuple[int, ...], torch.device], torch.Tensor] = {}
+
+
+def _select_frames(x: torch.Tensor, frames: tuple[int, ...]) -> torch.Tensor:
+    """x[:, frames] as one index_select: one copy forward and one index_add backward, where slicing and cat
+    would zero-fill a full-size gradient per slice. The index lives on x's device once (no host copy per call)."""
+    key = (frames, x.device)
+    if key not in _index_cache:
+        _index_cache[key] = torch.tensor(frames, device=x.device)
+    return x.index_select(1, _index_cache[key])
+
+
 def _targets(x: torch.Tensor) -> torch.Tensor:
     """(B, 3, ...) per frame -> (B, 4, ...) per directed pair's target: t1, t2, t2, t3."""
-    return torch.cat([x[:, 0:2], x[:, 1:3]], dim=1)
+    return _select_frames(x, _TARGET_FRAMES)
 
 
 def _sources(x: torch.Tensor) -> torch.Tensor:
     """(B, 3, ...) per frame -> (B, 4, ...) per directed pair's source: t2, t1, t3, t2."""
-    return torch.cat([x[:, 1:2], x[:, 0:1], x[:, 2:3], x[:, 1:2]], dim=1)  # one copy (flip would add two)
+    return _select_frames(x, _SOURCE_FRAMES)
 
 
 def _pair_transforms(poses: torch.Tensor) -> torch.Tensor:
@@ -347,16 +399,23 @@ def _scale_intrinsics_to(K: torch.Tensor, full: tuple[int, int], size: tuple[int
     return scale_intrinsics(K, size[1] / full[1], size[0] / full[0])
 
 
+def _per_pair_mean(error: torch.Tensor, weight: torch.Tensor, inv_count: torch.Tensor) -> torch.Tensor:
+    """Batch mean over the stacked pairs of ``sum_p O V err / |V|``; error, weight (N, 1, H, W), inv_count (N,)."""
+    return ((error * weight).sum(dim=(1, 2, 3)) * inv_count).mean()
+
+
 def view_synthesis_terms(batch: SnippetTerms) -> dict[str, torch.Tensor]:
     """Consistency losses (eqs. 2-4) summed over depth scales and the 4 directed pairs, each pair's value being
     its batch mean. All pairs of a scale go through one batched projection and warp; every frame is
-    back-projected once per scale. L_sc only at scales that have segmentation (and only when probs is given).
+    back-projected once per scale, and SSIM's target statistics are computed once per frame. L_sc only at
+    scales that have segmentation (and only when probs is given).
 
     Returns:
         {"photometric", "ssim"[, "semantic_consistency"]} -> scalar.
     """
     full = tuple(batch.images.shape[-2:])
     b = batch.images.shape[0]
+    per_pair_target = lambda t: _targets(t.unflatten(0, (b, NUM_FRAMES))).flatten(0, 1)  # noqa: E731
     t_pairs = _pair_transforms(batch.poses)
     probs_at = {} if batch.probs is None else {tuple(p.shape[-2:]): p for p in batch.probs}
     pho, ssim_, sc = [], [], []
@@ -365,35 +424,24 @@ def view_synthesis_terms(batch: SnippetTerms) -> dict[str, torch.Tensor]:
         k = _scale_intrinsics_to(batch.K, full, size)
         k_inv = torch.linalg.inv_ex(k).inverse  # inv_ex: no host sync for an error check
         points = backproject((1.0 / disp).flatten(0, 1), k_inv.repeat_interleave(NUM_FRAMES, 0))
-        coords = project(
-            _targets(points.unflatten(0, (b, NUM_FRAMES))).flatten(0, 1),
-            k.repeat_interleave(NUM_PAIRS, 0),
-            t_pairs,
-        )  # (B*4, Hs, Ws, 2)
+        coords = project(per_pair_target(points), k.repeat_interleave(NUM_PAIRS, 0), t_pairs)  # (B*4, Hs, Ws, 2)
         # Per-pixel weight O * V of each pair and 1/|V| of each pair's image.
         valid = valid_mask(coords, *size)
         weight = _targets(mask).flatten(0, 1) * valid
         inv_count = 1.0 / valid.sum(dim=(1, 2, 3)).clamp_min(1.0)
-        images = _resized(batch.images, size)
+        images = batch.images_at(size)
         target = _targets(images).flatten(0, 1)
         warped = bilinear_sample(_sources(images).flatten(0, 1), coords)
-        # SSIM: the target's local moments once per frame (3, not 4 pairs), outside the warp's gradient path.
-        mu_x, xx = _targets(_box3(torch.cat([images, images * images], dim=2).flatten(0, 1))
-                            .unflatten(0, (b, NUM_FRAMES))).flatten(0, 1).chunk(2, dim=1)
-        mu_y, yy, xy = _box3(torch.cat([warped, warped * warped, target * warped], dim=1)).chunk(3, dim=1)
-        errors = torch.cat([
-            (warped - target).abs().mean(dim=1, keepdim=True),
-            (1.0 - _ssim_from_moments(mu_x, xx, mu_y, yy, xy)).mean(dim=1, keepdim=True),
-        ], dim=1)  # (B*4, 2, Hs, Ws): photometric and SSIM errors reduced together
-        per_pair = (errors * weight).sum(dim=(2, 3)) * inv_count[:, None]
-        pho.append(per_pair[:, 0].mean())
-        ssim_.append(per_pair[:, 1].mean())
+        stats = _TargetStats.of(images.flatten(0, 1)).map(per_pair_target)  # once per frame, not per pair
+        pho.append(_per_pair_mean((warped - target).abs().mean(dim=1, keepdim=True), weight, inv_count))
+        ssim_.append(_per_pair_mean(1.0 - _ssim_against(stats, target, warped).mean(dim=1, keepdim=True), weight,
+                                    inv_count))
         probs = probs_at.get(size)
         if probs is not None:
             # Detached geometry and mask: L_sc trains the segmentation network only (paper §III-C).
             warped_probs = bilinear_sample(_sources(probs).flatten(0, 1), coords.detach())
             error = (warped_probs - _targets(probs).flatten(0, 1)).abs().sum(dim=1, keepdim=True)
-            sc.append(((error * weight.detach()).sum(dim=(1, 2, 3)) * inv_count).mean())
+            sc.append(_per_pair_mean(error, weight.detach(), inv_count))
     # Each value above averaged over the B*4 stacked pairs; x4 makes it the sum over pairs of batch means.
     terms = {"photometric": NUM_PAIRS * torch.stack(pho).sum(), "ssim": NUM_PAIRS * torch.stack(ssim_).sum()}
     if sc:
@@ -410,7 +458,7 @@ def prior_terms(batch: SnippetTerms) -> dict[str, torch.Tensor]:
     """
     smooth, outlier, depth_prior, semantic_prior = [], [], [], []
     for s, (disp, mask) in enumerate(zip(batch.disp, batch.mask)):
-        images = _resized(batch.images, tuple(disp.shape[-2:]))
+        images = batch.images_at(disp.shape[-2:])
         smooth.append(smoothness_loss(disp.flatten(0, 1), images.flatten(0, 1)))
         outlier.append(outlier_loss(mask.flatten(0, 1)))
         if batch.teacher_disp is not None:

@@ -14,10 +14,9 @@ import argparse
 from pathlib import Path
 
 from bss.config import load_params
-from bss.report.figures import plot_training_curves
-from bss.train.loop import is_main_process
 from bss.data.classes import CLASSES
 from bss.train.bootstrap import run_bootstrap
+from stages.training_cli import add_training_args, write_curves
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -26,10 +25,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--data", required=True, type=Path, help="prepared data with the unlabeled snippets")
     parser.add_argument("--init", required=True, type=Path, help="supervise stage output (student init)")
     parser.add_argument("--teacher", required=True, type=Path, help="freeze stage output (teacher)")
-    parser.add_argument("--out", required=True, type=Path, help="output folder for the checkpoints")
-    parser.add_argument("--live", required=True, type=Path, help="dvclive folder for the training curves")
-    parser.add_argument("--curves", type=Path, help="PNG of the training curves to write at the end")
-    parser.add_argument("--params", default="params.yaml", type=Path)
+    add_training_args(parser)
     args = parser.parse_args(argv)
     params = load_params(args.params)
     weights = params.resolved_weights(args.exp)
@@ -38,8 +34,7 @@ def main(argv: list[str] | None = None) -> None:
     run_bootstrap(exp=args.exp, data_dir=args.data, init_dir=args.init, teacher_dir=args.teacher,
                   out_dir=args.out, live_dir=args.live, schedule=params.bootstrap, models=params.models,
                   weights=weights, num_classes=num_classes, seed=params.seed, device=params.device)
-    if args.curves and is_main_process():
-        plot_training_curves(args.live, args.curves)
+    write_curves(args)
 
 
 if __name__ == "__main__":

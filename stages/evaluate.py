@@ -29,7 +29,7 @@ from bss.evaluate import depth as depth_eval
 from bss.evaluate import odometry
 from bss.evaluate import class_slug
 from bss.evaluate.segmentation import SegmentationMeter, eval_spec
-from bss.nets import load_model
+from bss.nets import load_model, to_device
 from bss.report import figures
 
 # Inference batch; results do not depend on it (eval mode: BatchNorm uses its running statistics).
@@ -61,7 +61,7 @@ def _device(name: str) -> torch.device:
 
 def _load(folder, name, arch, device):
     model, meta = load_model(Path(folder) / name, arch=arch, map_location="cpu")
-    return model.to(device).eval(), meta
+    return to_device(model, device).eval(), meta
 
 
 def _split_sizes(data_dir, manifest) -> dict[str, int]:

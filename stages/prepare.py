@@ -18,6 +18,7 @@ from bss.data.snippets import PreparedSplit, read_manifest, write_prepared
 from bss.data.sources import SOURCES
 
 SHEET_ITEMS = 3  # items per split on the contact sheet
+MISSING = (None, "no depth", "no labels")  # per column: the caption of a panel the split has no data for
 
 
 def _palette(n: int) -> np.ndarray:
@@ -66,11 +67,12 @@ def contact_sheet(data_dir, figure, per_split: int = SHEET_ITEMS) -> None:
         for i in np.linspace(0, len(data) - 1, n).round().astype(int):
             s = data[int(i)]
             for t in range(s.images.shape[0]):
-                blank = np.zeros(s.images.shape[1:], np.float32)
-                depth = _colour_depth(s.depth[t]) if s.depth is not None and s.depth.shape[1:] == blank.shape[:2] \
-                    else blank
-                labels = _colour_labels(s.labels[t], palette) if s.labels is not None else blank
+                depth = labels = None  # drawn as a captioned blank panel
+                if s.depth is not None:
+                    depth = _colour_depth(s.depth[t]) if s.depth.shape[1:] == s.images.shape[1:3] \
+                        else np.zeros(s.images.shape[1:], np.float32)
                 if s.labels is not None:
+                    labels = _colour_labels(s.labels[t], palette)
                     seen.update(int(v) for v in np.unique(s.labels[t]) if v != VOID)
                 rows.append((f"{split}[{i}] t{t}", [s.images[t] / 255.0, depth, labels]))
     h, w = rows[0][1][0].shape[:2]
@@ -79,7 +81,10 @@ def contact_sheet(data_dir, figure, per_split: int = SHEET_ITEMS) -> None:
     for r, (title, panels) in enumerate(rows):
         for c, img in enumerate(panels):
             ax = axes[r, c]
-            ax.imshow(img, interpolation="nearest")
+            ax.imshow(np.zeros((h, w, 3), np.float32) if img is None else img, interpolation="nearest")
+            if img is None:
+                ax.text(0.5, 0.5, MISSING[c], transform=ax.transAxes, ha="center", va="center", fontsize=7,
+                        color="0.8")
             ax.set_xticks([])
             ax.set_yticks([])
             if r == 0:

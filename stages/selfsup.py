@@ -15,27 +15,22 @@ import argparse
 from pathlib import Path
 
 from bss.config import load_params
-from bss.report.figures import plot_training_curves
-from bss.train.loop import is_main_process
 from bss.train.bootstrap import SELFSUP_TERMS, run_selfsup
+from stages.training_cli import add_training_args, write_curves
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--exp", required=True, help="experiment whose weights and data the ablation mirrors")
     parser.add_argument("--data", required=True, type=Path, help="prepared data with the unlabeled snippets")
-    parser.add_argument("--out", required=True, type=Path, help="output folder for the checkpoints")
-    parser.add_argument("--live", required=True, type=Path, help="dvclive folder for the training curves")
-    parser.add_argument("--curves", type=Path, help="PNG of the training curves to write at the end")
-    parser.add_argument("--params", default="params.yaml", type=Path)
+    add_training_args(parser)
     args = parser.parse_args(argv)
     params = load_params(args.params)
     run_selfsup(exp=args.exp, data_dir=args.data, out_dir=args.out, live_dir=args.live,
                 schedule=params.bootstrap, dispnet=params.models.dispnet, posenet=params.models.posenet,
                 weights=params.resolved_weights(args.exp, only=SELFSUP_TERMS), seed=params.seed,
                 device=params.device)
-    if args.curves and is_main_process():
-        plot_training_curves(args.live, args.curves)
+    write_curves(args)
 
 
 if __name__ == "__main__":

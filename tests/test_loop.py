@@ -2,6 +2,7 @@
 NaN guard, dvclive logs."""
 import csv
 import os
+import platform
 import signal
 import subprocess
 import sys
@@ -13,7 +14,7 @@ import torch
 from torch import nn
 from torch.utils.data import Dataset
 
-from bss.train.loop import NonFiniteLossError, StepSampler, train
+from bss.train.loop import NonFiniteLossError, StepSampler, set_cpu_allocator, train
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -160,3 +161,9 @@ def slow_loss(nets, batch):
 
 if __name__ == "__main__":  # the process that test_resume_after_sigkill_of_a_real_process kills
     run(Path(sys.argv[1]), loss=slow_loss)
+
+
+@pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="mallopt is glibc's")
+def test_cpu_allocator_settings_are_accepted_by_glibc():
+    assert set_cpu_allocator() is True
+    assert set_cpu_allocator() is True  # idempotent: every training stage calls it

@@ -6,7 +6,7 @@ import torch
 import torch.nn.functional as F
 
 from bss.nets import (AdapNetPP, CheckpointError, DepthOutput, DispNet, PoseNet, build_model, init_from_resnet,
-                      load_model, save_model)
+                      load_model, preferred_memory_format, save_model, to_device)
 from bss.nets.adapnet import LOSS_WEIGHTS
 
 SIZES = [(64, 128), (64, 192)]
@@ -361,3 +361,32 @@ def test_pose_output_scale_multiplies_the_raw_output_and_is_checked_on_load(tmp_
     assert load_model(path, "posenet")[0].output_scale == 0.1
     with pytest.raises(CheckpointError, match="output_scale=0.1.*expected output_scale=0.01"):
         load_model(path, "posenet", {"width": 0.125})
+
+
+# --- memory format --------------------------------------------------------------------------------------------
+
+def test_channels_last_on_cpu_gives_the_same_contiguous_outputs_and_gradients():
+    assert preferred_memory_format("cpu") == torch.channels_last
+    assert preferred_memory_format(torch.device("cuda")) == torch.contiguous_format
+    torch.manual_seed(0)
+    nets = {"dispnet": build_model("dispnet", width=0.25), "adapnet": build_model("adapnet", num_classes=5, width=0.125),
+            "posenet": build_model("posenet", width=0.25)}
+    frames = torch.rand(2, 3, 3, 64, 128, generator=torch.Generator().manual_seed(1))
+    for arch, net in nets.items():
+        net.eval()
+        x = frames if arch == "posenet" else frames[:, 0]
+        reference = _flat(net(x))
+        grads_ref = torch.autograd.grad(sum(o.sum() for o in reference), list(net.parameters()), allow_unused=True)
+        assert to_device(net, "cpu") is net
+        conv = next(m for m in net.modules() if isinstance(m, torch.nn.Conv2d))
+        assert conv.weight.is_contiguous(memory_format=torch.channels_last) and not conv.weight.is_contiguous()
+        outputs = _flat(net(x))
+        grads = torch.autograd.grad(sum(o.sum() for o in outputs), list(net.parameters()), allow_unused=True)
+        for out, ref in zip(outputs, reference):
+            assert out.is_contiguous(), arch  # the losses expect NCHW whatever the weights' layout
+            # Float32 sums in another order: differences scale with the output (AdapNet's random logits are large).
+            torch.testing.assert_close(out, ref, rtol=1e-4, atol=1e-5 * max(1.0, ref.abs().max().item()))
+        for g, g_ref in zip(grads, grads_ref):
+            assert (g is None) == (g_ref is None)
+            if g is not None:
+                torch.testing.assert_close(g, g_ref, rtol=1e-3, atol=1e-5 * max(1.0, g_ref.abs().max().item()))

@@ -19,7 +19,7 @@ from bss.nets.adapnet import AdapNetPP
 from bss.nets.dispnet import DepthOutput, DispNet
 from bss.nets.posenet import PoseNet
 
-__all__ = ["AdapNetPP", "CheckpointError", "DepthOutput", "DispNet", "PoseNet", "build_model", "init_from_resnet",
+__all__ = ["AdapNetPP", "CheckpointError", "DepthOutput", "DispNet", "PoseNet", "build_model", "init_from_resnet", "to_device", "preferred_memory_format",
            "load_model", "save_model"]
 
 ARCHS: dict[str, type[nn.Module]] = {"dispnet": DispNet, "posenet": PoseNet, "adapnet": AdapNetPP}
@@ -36,6 +36,18 @@ RESNET_PREFIXES = ("conv1.", "bn1.", "layer1.", "layer2.", "layer3.", "layer4.")
 
 class CheckpointError(ValueError):
     """A checkpoint or weights file that cannot be used; the message names the file and what was expected."""
+
+
+def preferred_memory_format(device: torch.device | str) -> torch.memory_format:
+    """The layout the networks run in on `device`: channels-last on CPU, where oneDNN's convolutions ran 1.2-2x
+    faster forward and backward at the default sizes (bench/train_steps.py); PyTorch's default on CUDA, where
+    it was not measured. The networks return contiguous outputs in either layout."""
+    return torch.channels_last if torch.device(device).type == "cpu" else torch.contiguous_format
+
+
+def to_device(model: nn.Module, device: torch.device | str) -> nn.Module:
+    """Move `model` to `device` in place, in that device's preferred memory format; returns the model."""
+    return model.to(device=device, memory_format=preferred_memory_format(device))
 
 
 def _check_arch(arch: str) -> None:

@@ -29,7 +29,7 @@ from torch import nn
 from bss.config import LossWeights, ModelsConfig, NetConfig, ScheduleConfig
 from bss.data.snippets import MANIFEST, SnippetDataset, read_manifest
 from bss.losses import SnippetTerms, snippet_loss
-from bss.nets import build_model, load_model, save_model
+from bss.nets import build_model, load_model, save_model, to_device
 from bss.train.loop import (
     TrainResult,
     close_runtime,
@@ -208,8 +208,8 @@ def run_bootstrap(*, exp: str, data_dir: str | Path, init_dir: str | Path, teach
     try:
         torch.manual_seed(seed)
         pose = build_model("posenet", **pose_cfg)
-        teacher_depth.to(runtime.device)
-        teacher_seg.to(runtime.device)
+        to_device(teacher_depth, runtime.device)
+        to_device(teacher_seg, runtime.device)
         config = {
             **_common_config(f"bootstrap_{exp}", exp, data_dir, schedule, weights, seed, runtime.world_size),
             "models": {"dispnet": depth_cfg, "adapnet": seg_cfg, "posenet": pose_cfg},

@@ -14,6 +14,8 @@ batch's mean loss (up to float summation order, and up to BatchNorm, whose batch
 from __future__ import annotations
 
 import csv
+import ctypes
+import ctypes.util
 import hashlib
 import json
 import os
@@ -31,6 +33,8 @@ from torch import nn
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, Dataset, Sampler
 from tqdm import tqdm
+
+from bss.nets import to_device
 
 LossFn = Callable[[Mapping[str, nn.Module], dict], tuple[torch.Tensor, Mapping[str, torch.Tensor]]]
 CHECKPOINT = "last.pt"
@@ -107,6 +111,29 @@ def set_cpu_threads(workers: int) -> int:
         local_world = int(os.environ.get("LOCAL_WORLD_SIZE", "1"))
         torch.set_num_threads(max(1, cores // local_world - workers))
     return torch.get_num_threads()
+
+
+# glibc mallopt parameters (malloc.h) and the values set_cpu_allocator gives them.
+_M_TRIM_THRESHOLD, _M_TOP_PAD, _M_MMAP_THRESHOLD = -1, -2, -3
+_ALLOCATOR_SETTINGS = ((_M_MMAP_THRESHOLD, 32 << 20), (_M_TRIM_THRESHOLD, 1 << 30), (_M_TOP_PAD, 64 << 20))
+
+
+def set_cpu_allocator() -> bool:
+    """Keep freed tensor memory in the process instead of returning it to the OS (glibc only).
+
+    By default glibc serves the many multi-MB activations of a step with fresh mmap pages and trims the heap
+    when they are freed, so every step pays page faults on memory it used a moment ago (the reason PyTorch's
+    CPU tuning guide suggests jemalloc). Raising the mmap and trim thresholds made the bootstrapped step about
+    10% faster on 2 cores (bench/train_steps.py). Returns False where glibc's mallopt is not available.
+    """
+    libc_name = ctypes.util.find_library("c")
+    try:
+        mallopt = ctypes.CDLL(libc_name).mallopt if libc_name else None
+    except (OSError, AttributeError):
+        mallopt = None
+    if mallopt is None:
+        return False
+    return all(mallopt(param, value) == 1 for param, value in _ALLOCATOR_SETTINGS)
 
 
 def step_seed(seed: int, step: int, rank: int = 0) -> int:
@@ -260,6 +287,13 @@ def _open_live(live_dir: Path | None, resume_step: int):
     return Live(str(live_dir), resume=resume_step > 0, dvcyaml=False, save_dvc_exp=False)
 
 
+def make_optimizer(models: Mapping[str, nn.Module], lr: float) -> torch.optim.Adam:
+    """Adam over every trainable parameter of `models`, fused: one kernel for all parameters (on CPU about 4x
+    faster than the per-tensor loop at the default sizes)."""
+    params = [p for m in models.values() for p in m.parameters() if p.requires_grad]
+    return torch.optim.Adam(params, lr=lr, fused=True)
+
+
 def train(models: Mapping[str, nn.Module], loss_fn: LossFn, dataset: Dataset, *, steps: int, batch_size: int,
           lr: float, seed: int, state_dir: str | Path, checkpoint_every: int, log_every: int,
           live_dir: str | Path | None = None, workers: int = 0, runtime: Runtime | None = None,
@@ -277,11 +311,10 @@ def train(models: Mapping[str, nn.Module], loss_fn: LossFn, dataset: Dataset, *,
     ckpt_path = state_dir / CHECKPOINT
     if runtime.device.type == "cpu":
         set_cpu_threads(workers)
+        set_cpu_allocator()
     for m in models.values():
-        m.to(runtime.device)
-    params = [p for m in models.values() for p in m.parameters() if p.requires_grad]
-    # fused: one kernel for all parameters; on CPU about 4x faster than the per-tensor loop at these sizes.
-    optimizer = torch.optim.Adam(params, lr=lr, fused=True)
+        to_device(m, runtime.device)
+    optimizer = make_optimizer(models, lr)
 
     start = 0
     if ckpt_path.exists():
