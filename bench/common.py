@@ -13,8 +13,7 @@ def peak_rss_mib() -> float:
     return peak / (1024 * 1024) if sys.platform == "darwin" else peak / 1024
 
 
-def seconds_per_call(fn: Callable[[], object], warmup: int = 2, repeats: int = 5) -> float:
-    """Median wall time of `fn` after a warm-up (the median resists the noise of a shared machine)."""
+def _call_times(fn: Callable[[], object], warmup: int, repeats: int) -> list[float]:
     for _ in range(warmup):
         fn()
     times = []
@@ -22,7 +21,18 @@ def seconds_per_call(fn: Callable[[], object], warmup: int = 2, repeats: int = 5
         start = time.perf_counter()
         fn()
         times.append(time.perf_counter() - start)
-    return sorted(times)[len(times) // 2]
+    return sorted(times)
+
+
+def seconds_per_call(fn: Callable[[], object], warmup: int = 2, repeats: int = 5) -> float:
+    """Median wall time of `fn` after a warm-up (the median resists the noise of a shared machine)."""
+    times = _call_times(fn, warmup, repeats)
+    return times[len(times) // 2]
+
+
+def fastest_seconds(fn: Callable[[], object], warmup: int = 2, repeats: int = 15) -> float:
+    """Shortest wall time of `fn`: for a peak rate, what the machine does when nothing else disturbs it."""
+    return _call_times(fn, warmup, repeats)[0]
 
 
 def interleaved_seconds(fns: dict[str, Callable[[], object]], warmup: int = 2, repeats: int = 15) -> dict[str, float]:

@@ -103,8 +103,9 @@ def set_cpu_threads(workers: int) -> int:
 
     Torch's default (every core) oversubscribes once a worker or another rank runs beside it, and on a small
     machine that is costly: OpenMP threads spin-wait for a descheduled sibling (measured on 2 cores: up to
-    10x slower steps, while a second thread gains < 15% at the default sizes). An explicit OMP_NUM_THREADS
-    (torchrun sets 1) is respected. Returns the thread count in use.
+    10x slower steps). Without a competitor the second thread pays: 0.54 s -> 0.32 s per bootstrapped step at
+    the default sizes, hence `workers: 0` on 2 cores. An explicit OMP_NUM_THREADS (torchrun sets 1) is
+    respected. Returns the thread count in use.
     """
     if "OMP_NUM_THREADS" not in os.environ:
         cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
