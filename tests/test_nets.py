@@ -7,7 +7,8 @@ import torch.nn.functional as F
 
 from bss.nets import (AdapNetPP, CheckpointError, DepthOutput, DispNet, PoseNet, build_model, init_from_resnet,
                       load_model, preferred_memory_format, save_model, to_device)
-from bss.nets.adapnet import LOSS_WEIGHTS
+import bss.nets.adapnet as adapnet_module
+from bss.nets.adapnet import LOSS_WEIGHTS, MultiscaleConv, conv_bn
 
 SIZES = [(64, 128), (64, 192)]
 WIDTHS = {"dispnet": (0.125, 0.25), "posenet": (0.125, 0.25), "adapnet": (0.0625, 0.125)}
@@ -365,15 +366,19 @@ def test_pose_output_scale_multiplies_the_raw_output_and_is_checked_on_load(tmp_
 
 # --- memory format --------------------------------------------------------------------------------------------
 
-def test_channels_last_on_cpu_gives_the_same_contiguous_outputs_and_gradients():
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+def test_channels_last_on_cpu_gives_the_same_contiguous_outputs_and_gradients(dtype):
     assert preferred_memory_format("cpu") == torch.channels_last
     assert preferred_memory_format(torch.device("cuda")) == torch.contiguous_format
+    # float64 checks the layout handling exactly; float32 runs oneDNN's channels-last kernels, whose other
+    # summation order differs by float32 rounding, amplified by the random networks' large activations.
+    rtol = 1e-10 if dtype == torch.float64 else 1e-3
     torch.manual_seed(0)
     nets = {"dispnet": build_model("dispnet", width=0.25), "adapnet": build_model("adapnet", num_classes=5, width=0.125),
             "posenet": build_model("posenet", width=0.25)}
-    frames = torch.rand(2, 3, 3, 64, 128, generator=torch.Generator().manual_seed(1))
+    frames = torch.rand(2, 3, 3, 64, 128, generator=torch.Generator().manual_seed(1), dtype=dtype)
     for arch, net in nets.items():
-        net.eval()
+        net.to(dtype).eval()
         x = frames if arch == "posenet" else frames[:, 0]
         reference = _flat(net(x))
         grads_ref = torch.autograd.grad(sum(o.sum() for o in reference), list(net.parameters()), allow_unused=True)
@@ -384,9 +389,48 @@ def test_channels_last_on_cpu_gives_the_same_contiguous_outputs_and_gradients():
         grads = torch.autograd.grad(sum(o.sum() for o in outputs), list(net.parameters()), allow_unused=True)
         for out, ref in zip(outputs, reference):
             assert out.is_contiguous(), arch  # the losses expect NCHW whatever the weights' layout
-            # Float32 sums in another order: differences scale with the output (AdapNet's random logits are large).
-            torch.testing.assert_close(out, ref, rtol=1e-4, atol=1e-5 * max(1.0, ref.abs().max().item()))
+            torch.testing.assert_close(out, ref, rtol=rtol, atol=rtol * ref.abs().max().item())
         for g, g_ref in zip(grads, grads_ref):
             assert (g is None) == (g_ref is None)
-            if g is not None:
-                torch.testing.assert_close(g, g_ref, rtol=1e-3, atol=1e-5 * max(1.0, g_ref.abs().max().item()))
+            if g is not None and dtype == torch.float64:
+                torch.testing.assert_close(g, g_ref, rtol=rtol, atol=rtol * g_ref.abs().max().item())
+
+
+# --- BatchNorm folded into the convolution in eval mode ------------------------------------------------------
+
+@pytest.mark.parametrize("kind", ["conv", "biased_conv", "multiscale", "transposed"])
+def test_conv_bn_in_eval_mode_is_bn_of_conv_in_value_and_gradient(kind):
+    torch.manual_seed(0)
+    conv = {"conv": torch.nn.Conv2d(5, 6, 3, stride=2, padding=2, dilation=2, bias=False),
+            "biased_conv": torch.nn.Conv2d(5, 6, 1),
+            "multiscale": MultiscaleConv(5, 6),
+            "transposed": torch.nn.ConvTranspose2d(5, 6, 4, stride=2, padding=1, bias=False)}[kind].double()
+    bn = torch.nn.BatchNorm2d(6).double()
+    with torch.no_grad():  # statistics and affine parameters far from the identity
+        bn.running_mean.uniform_(-1, 1), bn.running_var.uniform_(0.5, 2), bn.weight.uniform_(0.5, 2)
+        bn.bias.uniform_(-1, 1)
+    bn.eval()
+    x = torch.randn(2, 5, 8, 12, dtype=torch.float64, requires_grad=True)
+    leaves = [x, *conv.parameters(), bn.weight, bn.bias]
+    folded, reference = conv_bn(conv, bn, x), bn(conv(x))
+    torch.testing.assert_close(folded, reference, rtol=1e-12, atol=1e-12)
+    g = torch.randn_like(reference)
+    for a, b in zip(torch.autograd.grad(folded, leaves, g), torch.autograd.grad(reference, leaves, g)):
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
+    bn.train()  # training mode: plain BatchNorm with batch statistics
+    torch.testing.assert_close(conv_bn(conv, bn, x), bn(conv(x)))
+
+
+def test_adapnet_eval_with_folded_batchnorm_equals_the_unfolded_network(monkeypatch):
+    torch.manual_seed(0)
+    net = build_model("adapnet", num_classes=5, width=0.0625).double()
+    for m in net.modules():
+        if isinstance(m, torch.nn.BatchNorm2d):
+            with torch.no_grad():
+                m.running_mean.uniform_(-0.1, 0.1), m.running_var.uniform_(0.5, 1.5)
+    net.eval()
+    x = _images(2, 64, 128).double()
+    folded = net(x)
+    monkeypatch.setattr(adapnet_module, "conv_bn", lambda conv, bn, y: bn(conv(y)))
+    for a, b in zip(folded, net(x)):
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-10)

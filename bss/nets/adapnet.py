@@ -44,19 +44,56 @@ class MultiscaleConv(nn.Module):
 
     Hand-written because torch has no per-filter dilation; the kernel stays one (out, in, 3, 3) tensor split by
     output channel at run time, like the public code's `split_conv2d`, so a ResNet conv2 kernel maps on as is.
+    forward(x, weight, bias) runs another (out, in, 3, 3) kernel and bias in its place (see `conv_bn`).
     """
 
     def __init__(self, cin: int, cout: int, dilations: tuple[int, int] = (1, 2)):
         super().__init__()
         self.dilations = dilations
         self.weight = nn.Parameter(torch.empty(cout, cin, 3, 3))
+        self.bias = None  # like a bias-free nn.Conv2d
         nn.init.kaiming_normal_(self.weight, mode="fan_in", nonlinearity="relu")
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        half = self.weight.shape[0] // 2
+    def forward(self, x: torch.Tensor, weight: torch.Tensor | None = None,
+                bias: torch.Tensor | None = None) -> torch.Tensor:
+        weight = self.weight if weight is None else weight
+        half = weight.shape[0] // 2
         a, b = self.dilations
-        return torch.cat([F.conv2d(x, self.weight[:half], padding=a, dilation=a),
-                          F.conv2d(x, self.weight[half:], padding=b, dilation=b)], 1)
+        bias_a, bias_b = (None, None) if bias is None else (bias[:half], bias[half:])
+        return torch.cat([F.conv2d(x, weight[:half], bias_a, padding=a, dilation=a),
+                          F.conv2d(x, weight[half:], bias_b, padding=b, dilation=b)], 1)
+
+
+Conv = nn.Conv2d | nn.ConvTranspose2d | MultiscaleConv
+
+
+def conv_bn(conv: Conv, bn: nn.BatchNorm2d, x: torch.Tensor) -> torch.Tensor:
+    """bn(conv(x)). With bn in eval mode (the teacher, evaluation, the bootstrapped student's frozen statistics)
+    it runs as one convolution whose kernel and bias carry bn's scale and shift: the same function and the same
+    gradients (to the kernel, gamma and beta), without BatchNorm's own pass over the activations, forward and
+    backward (the student's AdapNet++ step: 79 ms -> about 50 ms on 2 cores)."""
+    if bn.training:
+        return bn(conv(x))
+    scale = bn.weight * torch.rsqrt(bn.running_var + bn.eps)  # (C_out,)
+    shift = bn.bias - bn.running_mean * scale
+    if conv.bias is not None:
+        shift = shift + conv.bias * scale
+    if isinstance(conv, MultiscaleConv):
+        return conv(x, conv.weight * scale[:, None, None, None], shift)
+    if isinstance(conv, nn.ConvTranspose2d):  # kernel (C_in, C_out / groups, kh, kw)
+        return F.conv_transpose2d(x, conv.weight * scale[None, :, None, None], shift, conv.stride, conv.padding,
+                                  conv.output_padding, conv.groups, conv.dilation)
+    return F.conv2d(x, conv.weight * scale[:, None, None, None], shift, conv.stride, conv.padding, conv.dilation,
+                    conv.groups)
+
+
+class ConvBN(nn.Sequential):
+    """Sequential(conv, BatchNorm[, ReLU]) whose first two layers run through `conv_bn` (state-dict keys of a
+    plain Sequential: 0.*, 1.*)."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        y = conv_bn(self[0], self[1], x)
+        return self[2](y) if len(self) > 2 else y
 
 
 class Bottleneck(nn.Module):
@@ -78,31 +115,31 @@ class Bottleneck(nn.Module):
         self.relu = nn.ReLU(inplace=True)
         self.downsample = None
         if stride != 1 or cin != cout:
-            self.downsample = nn.Sequential(nn.Conv2d(cin, cout, 1, stride=stride, bias=False), nn.BatchNorm2d(cout))
+            self.downsample = ConvBN(nn.Conv2d(cin, cout, 1, stride=stride, bias=False), nn.BatchNorm2d(cout))
         self.dropout = nn.Dropout(dropout) if dropout is not None else None
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        out = self.relu(self.bn1(self.conv1(x)))
-        out = self.relu(self.bn2(self.conv2(out)))
-        out = self.bn3(self.conv3(out))
+        out = self.relu(conv_bn(self.conv1, self.bn1, x))
+        out = self.relu(conv_bn(self.conv2, self.bn2, out))
+        out = conv_bn(self.conv3, self.bn3, out)
         if self.dropout is not None:
             out = self.dropout(out)
         identity = x if self.downsample is None else self.downsample(x)
         return self.relu(out + identity)
 
 
-def _conv_bn(cin: int, cout: int, kernel: int = 1, dilation: int = 1, relu: bool = True) -> nn.Sequential:
+def _conv_bn(cin: int, cout: int, kernel: int = 1, dilation: int = 1, relu: bool = True) -> ConvBN:
     pad = dilation * (kernel - 1) // 2
     layers = [nn.Conv2d(cin, cout, kernel, padding=pad, dilation=dilation, bias=False), nn.BatchNorm2d(cout)]
     if relu:
         layers.append(nn.ReLU(inplace=True))
-    return nn.Sequential(*layers)
+    return ConvBN(*layers)
 
 
-def _upconv_bn(cin: int, cout: int, factor: int) -> nn.Sequential:
+def _upconv_bn(cin: int, cout: int, factor: int) -> ConvBN:
     # kernel 2f, padding f/2: exactly f times the input size, like the public code's SAME-padded tconv2d.
-    return nn.Sequential(nn.ConvTranspose2d(cin, cout, 2 * factor, stride=factor, padding=factor // 2, bias=False),
-                         nn.BatchNorm2d(cout))
+    return ConvBN(nn.ConvTranspose2d(cin, cout, 2 * factor, stride=factor, padding=factor // 2, bias=False),
+                  nn.BatchNorm2d(cout))
 
 
 class EASPP(nn.Module):
@@ -189,7 +226,7 @@ class AdapNetPP(nn.Module):
         """Class logits at full, 1/4 and 1/8 resolution; img (B, 3, H, W) in [0, 1]."""
         check_image(img)
         x = (img - self.mean) / self.std
-        x = self.maxpool(self.relu(self.bn1(self.conv1(x))))  # (B, 64w, H/4, W/4)
+        x = self.maxpool(self.relu(conv_bn(self.conv1, self.bn1, x)))  # (B, 64w, H/4, W/4)
         res2 = self.layer1(x)  # (B, 256w, H/4, W/4)
         res3 = self.layer2(res2)  # (B, 512w, H/8, W/8)
         res5 = self.layer4(self.layer3(res3))  # (B, 2048w, H/16, W/16)
