@@ -23,7 +23,7 @@ def _measure(fn) -> dict:
     fn()
     with FlopCounterMode(display=False) as counter:
         fn()
-    seconds = seconds_per_call(fn, warmup=2, repeats=9)
+    seconds = seconds_per_call(fn, warmup=2, repeats=15)
     return {"seconds": seconds, "gflop": counter.get_total_flops() / 1e9}
 
 

@@ -39,7 +39,7 @@ def _measure(nets: dict, loss_fn, batch: dict, items: int, unit: str) -> dict:
     step()
     with FlopCounterMode(display=False) as counter:
         step()
-    seconds = seconds_per_call(step, warmup=2, repeats=9)
+    seconds = seconds_per_call(step, warmup=2, repeats=15)
     return {"seconds_per_step": seconds, "gflop_per_step": counter.get_total_flops() / 1e9,
             "items_per_second": items / seconds, "unit": unit, "batch": items}
 
