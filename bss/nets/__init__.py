@@ -19,8 +19,8 @@ from bss.nets.adapnet import AdapNetPP
 from bss.nets.dispnet import DepthOutput, DispNet
 from bss.nets.posenet import PoseNet
 
-__all__ = ["AdapNetPP", "CheckpointError", "DepthOutput", "DispNet", "PoseNet", "build_model", "init_from_resnet", "to_device", "preferred_memory_format",
-           "load_model", "save_model"]
+__all__ = ["AdapNetPP", "CheckpointError", "DepthOutput", "DispNet", "PoseNet", "build_model", "init_from_resnet",
+           "load_model", "preferred_memory_format", "save_model", "to_device"]
 
 ARCHS: dict[str, type[nn.Module]] = {"dispnet": DispNet, "posenet": PoseNet, "adapnet": AdapNetPP}
 # Constructor keys that change the tensors' shapes (or, for output_scale, their meaning): a checkpoint must

@@ -71,7 +71,7 @@ def conv_bn(conv: Conv, bn: nn.BatchNorm2d, x: torch.Tensor) -> torch.Tensor:
     """bn(conv(x)). With bn in eval mode (the teacher, evaluation, the bootstrapped student's frozen statistics)
     it runs as one convolution whose kernel and bias carry bn's scale and shift: the same function and the same
     gradients (to the kernel, gamma and beta), without BatchNorm's own pass over the activations, forward and
-    backward (the student's AdapNet++ step: 79 ms -> about 50 ms on 2 cores)."""
+    backward (the student's AdapNet++ forward + backward: 79 -> about 67 ms on 2 cores)."""
     if bn.training:
         return bn(conv(x))
     scale = bn.weight * torch.rsqrt(bn.running_var + bn.eps)  # (C_out,)

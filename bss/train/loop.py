@@ -128,11 +128,11 @@ def set_cpu_allocator() -> bool:
     10% faster on 2 cores (bench/train_steps.py). Returns False where glibc's mallopt is not available.
     """
     libc_name = ctypes.util.find_library("c")
+    if libc_name is None:
+        return False
     try:
-        mallopt = ctypes.CDLL(libc_name).mallopt if libc_name else None
-    except (OSError, AttributeError):
-        mallopt = None
-    if mallopt is None:
+        mallopt = ctypes.CDLL(libc_name).mallopt
+    except (OSError, AttributeError):  # a libc without mallopt (macOS, musl)
         return False
     return all(mallopt(param, value) == 1 for param, value in _ALLOCATOR_SETTINGS)
 
