@@ -25,9 +25,9 @@ datasets:
     seed: 12
     splits: {snippets: 40000, test: 200, test_depth: 697, odom_09: 1591, odom_10: 1201}
     options:             # split lists: see README, "Real datasets", for where each is published
-      eigen_test_files: data/raw/splits/eigen_test_files.txt
-      test_scenes: data/raw/splits/test_scenes_eigen.txt
-      static_frames: data/raw/splits/static_frames.txt
+      eigen_test_files: splits/kitti/eigen_test_files.txt
+      test_scenes: splits/kitti/test_scenes_eigen.txt
+      static_frames: splits/kitti/static_frames.txt
       odometry_root: data/raw/kitti_odometry
       semantics_root: data/raw/kitti_semantics
       use_image_03: false
@@ -41,8 +41,8 @@ datasets:
     seed: 13
     splits: {train: 19466, snippets: 20000, test: 5436}
     options:
-      train_scenes: data/raw/splits/scannetv2_train.txt
-      val_scenes: data/raw/splits/scannetv2_val.txt
+      train_scenes: splits/scannet/scannetv2_train.txt
+      val_scenes: splits/scannet/scannetv2_val.txt
       sequences_root: data/raw/scannet/scans
       snippet_every: 100     # one snippet every 100 frames (paper)
       snippet_skip: 10       # 10 frames between snippet frames (paper)

@@ -2,8 +2,8 @@
 
 Every file is written in its real format (8-bit PNG / JPEG through OpenCV, uint16 PNG depth, calibration
 text, camera JSON, MATLAB .mat through scipy, the v7.3 HDF5 .mat through h5py) with a few tiny frames, so a
-test can check the adapters' numbers by hand. The published split lists are not copied: tests read them
-from `shared/data/` beside the repository (`SPLIT_LISTS`).
+test can check the adapters' numbers by hand. The published split lists are the project's own copies in
+`splits/` (`SPLIT_LISTS`).
 """
 from __future__ import annotations
 
@@ -15,8 +15,7 @@ import h5py
 import numpy as np
 import scipy.io
 
-# CI clones the repository with shared/ beside it; the team's tree has it at the same relative place.
-SPLIT_LISTS = Path(__file__).resolve().parents[2] / "shared" / "data"
+SPLIT_LISTS = Path(__file__).resolve().parents[1] / "splits"
 
 
 def write_png(path: Path, array: np.ndarray) -> None:

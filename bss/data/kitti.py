@@ -21,7 +21,7 @@ import numpy as np
 
 from bss.config import ConfigError
 from bss.data.classes import CITYSCAPES_11, CITYSCAPES_ID_TO_11, lut
-from bss.data.realio import (DatasetError, calib_matrix, check_options, check_splits, existing_dir, existing_file,
+from bss.data.realio import (SPLITS_DIR, DatasetError, calib_matrix, check_options, check_splits, existing_dir, existing_file,
                              int_option, limit, read_key_values, read_lines, read_matrix, read_png, read_rgb,
                              resize_frame, resize_nearest, require_option)
 from bss.data.snippets import Sample, SplitSource
@@ -29,9 +29,10 @@ from bss.data.snippets import Sample, SplitSource
 SOURCE = "kitti_raw"
 SPLITS = ("snippets", "test_depth", "odom_09", "odom_10", "test")
 DEFAULTS = {
-    "eigen_test_files": None,  # monodepth2 splits/eigen/test_files.txt or SfMLearner test_files_eigen.txt
-    "test_scenes": None,  # SfMLearner data/kitti/test_scenes_eigen.txt
-    "static_frames": None,  # SfMLearner data/kitti/static_frames.txt
+    # the shipped copies of the published lists (splits/README.md); monodepth2's or SfMLearner's Eigen list
+    "eigen_test_files": str(SPLITS_DIR / "kitti" / "eigen_test_files.txt"),
+    "test_scenes": str(SPLITS_DIR / "kitti" / "test_scenes_eigen.txt"),
+    "static_frames": str(SPLITS_DIR / "kitti" / "static_frames.txt"),
     "use_image_03": False,  # also take snippets from the right colour camera
     "snippet_skip": 1,  # frames between successive snippet frames
     "snippet_stride": 1,  # take every n-th valid centre frame

@@ -14,6 +14,9 @@ import numpy as np
 
 from bss.config import ConfigError
 
+# The published split lists the adapters default to, shipped with the project (splits/README.md names sources).
+SPLITS_DIR = Path(__file__).resolve().parents[2] / "splits"
+
 
 class DatasetError(ConfigError):
     """A real dataset that cannot be read; the message names the file or folder and what was expected.

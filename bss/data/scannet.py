@@ -21,7 +21,7 @@ import numpy as np
 
 from bss.config import ConfigError
 from bss.data.classes import NYU40_TO_SCANNET20, SCANNET_20, lut
-from bss.data.realio import (DatasetError, check_options, check_splits, existing_dir, int_option, limit, read_lines,
+from bss.data.realio import (SPLITS_DIR, DatasetError, check_options, check_splits, existing_dir, int_option, limit, read_lines,
                              read_matrix, read_png, read_rgb, require_option, resize_nearest,
                              scale_intrinsics)
 from bss.data.snippets import Sample, SplitSource
@@ -29,8 +29,8 @@ from bss.data.snippets import Sample, SplitSource
 SOURCE = "scannet"
 SPLITS = ("train", "snippets", "test")
 DEFAULTS = {
-    "train_scenes": None,  # ScanNet Tasks/Benchmark/scannetv2_train.txt
-    "val_scenes": None,  # ScanNet Tasks/Benchmark/scannetv2_val.txt
+    "train_scenes": str(SPLITS_DIR / "scannet" / "scannetv2_train.txt"),  # shipped copy (splits/README.md)
+    "val_scenes": str(SPLITS_DIR / "scannet" / "scannetv2_val.txt"),
     "sequences_root": None,  # SensReader export of the full sequences (snippets)
     "snippet_every": 100,  # frames between successive snippets
     "snippet_skip": 10,  # frames between successive frames of a snippet
