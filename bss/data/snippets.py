@@ -32,6 +32,8 @@ import torch
 from torch.utils.data import Dataset
 from tqdm import tqdm
 
+from bss.io import write_text_atomic
+
 FORMAT_VERSION = 1
 KINDS = ("frames", "snippets", "sequence")
 FIELDS = ("poses", "depth", "labels")
@@ -208,7 +210,8 @@ def write_prepared(out_dir, *, dataset: str, source: str, classes: Sequence[str]
     for stale in partial.iterdir():  # shards of splits or sizes no longer asked for
         if stale.name != MANIFEST and stale.name not in {s for p in plan.values() for s in p[2]}:
             stale.unlink()
-    (partial / MANIFEST).write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")
+    # indent=1 (not bss.io.json_text's 2): the bytes of already prepared, DVC-cached folders stay the same.
+    write_text_atomic(partial / MANIFEST, json.dumps(manifest, indent=1, sort_keys=True) + "\n")
     old = out_dir.with_name(out_dir.name + ".old")
     if old.exists():
         shutil.rmtree(old)

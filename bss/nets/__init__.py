@@ -8,13 +8,13 @@ output heads are never scaled. Checkpoints are {"arch", "cfg", "state_dict", "ex
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import torch
 from torch import nn
 
+from bss.io import atomic_write
 from bss.nets.adapnet import AdapNetPP
 from bss.nets.dispnet import DepthOutput, DispNet
 from bss.nets.posenet import PoseNet
@@ -79,7 +79,8 @@ def _full_cfg(arch: str, cfg: dict) -> dict:
 
 
 def save_model(path: str | os.PathLike, model: nn.Module, arch: str, cfg: dict, extra: dict | None = None) -> None:
-    """Write {"arch", "cfg", "state_dict", "extra"} to `path` atomically (temporary file, then os.replace).
+    """Write {"arch", "cfg", "state_dict", "extra"} to `path` atomically (bss.io.atomic_write: a full disk
+    raises DiskFullError naming `path` and keeps the old file).
 
     `cfg` must describe `model` (checked on STRUCTURAL keys); `extra` may hold tensors, numbers, strings, lists
     and dicts only (what `torch.load(weights_only=True)` reads back), e.g. an optimizer state dict and the step.
@@ -93,18 +94,16 @@ def save_model(path: str | os.PathLike, model: nn.Module, arch: str, cfg: dict, 
             if cfg.get(k) != getattr(model, k)]
     if diff:
         raise ValueError(f"save_model: cfg does not describe the model: {', '.join(diff)}")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     blob = {"arch": arch, "cfg": cfg, "state_dict": model.state_dict(),
             "extra": extra if extra is not None else {}}
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
+
+    def write(tmp: Path) -> None:
+        # Through a Python file object: a full disk surfaces as OSError(ENOSPC) rather than torch's "unexpected
+        # pos", and the archive's record names do not depend on the temporary file's name.
+        with open(tmp, "wb") as f:
             torch.save(blob, f)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+
+    atomic_write(path, write)
 
 
 def _read(path: Path, map_location: Any, what: str) -> Any:

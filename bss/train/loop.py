@@ -34,6 +34,8 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, Dataset, Sampler
 from tqdm import tqdm
 
+from bss.io import atomic_write
+from bss.io import file_record, file_sha256, write_json  # noqa: F401  (re-exported: the stages' trainers use them)
 from bss.nets import to_device
 
 LossFn = Callable[[Mapping[str, nn.Module], dict], tuple[torch.Tensor, Mapping[str, torch.Tensor]]]
@@ -225,29 +227,6 @@ def config_fingerprint(config: Mapping) -> str:
     return hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode()).hexdigest()
 
 
-def file_sha256(path: str | Path) -> str:
-    """Hex sha256 of a file's bytes (names the exact checkpoint or init file a run started from)."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
-def file_record(path: str | Path | None) -> dict[str, str] | None:
-    """{"path", "sha256"} of an input file for config.json (None stays None: no such input)."""
-    return None if path is None else {"path": str(path), "sha256": file_sha256(path)}
-
-
-def write_json(path: str | Path, obj: Mapping) -> None:
-    """Write `obj` as indented JSON to `path` atomically (temporary file, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=str) + "\n")
-    os.replace(tmp, path)
-
-
 def _to_device(batch, device: torch.device):
     if isinstance(batch, torch.Tensor):
         return batch.to(device, non_blocking=True)
@@ -259,9 +238,13 @@ def _to_device(batch, device: torch.device):
 
 
 def _save_atomic(obj, path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    # Through a Python file object, so that running out of disk space surfaces as OSError(ENOSPC) (torch's own
+    # file writer reports it as "unexpected pos ..."), which atomic_write turns into DiskFullError.
+    def write(tmp: Path) -> None:
+        with open(tmp, "wb") as f:
+            torch.save(obj, f)
+
+    atomic_write(path, write)
 
 
 def _truncate_live(live_dir: Path, last_step: int) -> None:
@@ -288,15 +271,27 @@ def _open_live(live_dir: Path | None, resume_step: int):
     return Live(str(live_dir), resume=resume_step > 0, dvcyaml=False, save_dvc_exp=False)
 
 
-def make_optimizer(models: Mapping[str, nn.Module], lr: float) -> torch.optim.Adam:
+def make_optimizer(models: Mapping[str, nn.Module], lr: float | Mapping[str, float]) -> torch.optim.Adam:
     """Adam over every trainable parameter of `models`, fused: one kernel for all parameters (on CPU about 4x
-    faster than the per-tensor loop at the default sizes)."""
-    params = [p for m in models.values() for p in m.parameters() if p.requires_grad]
-    return torch.optim.Adam(params, lr=lr, fused=True)
+    faster than the per-tensor loop at the default sizes).
+
+    lr: one rate for all, or {model name: rate} for one parameter group per model (a fresh pose net beside
+    fine-tuned depth and segmentation nets needs a far larger rate than they do; models not named get none).
+    """
+    def trainable(m: nn.Module) -> list[nn.Parameter]:
+        return [p for p in m.parameters() if p.requires_grad]
+
+    if not isinstance(lr, Mapping):
+        return torch.optim.Adam([p for m in models.values() for p in trainable(m)], lr=lr, fused=True)
+    unknown = sorted(set(lr) - set(models))
+    if unknown:
+        raise ValueError(f"lr: rates for {unknown}, which are not among the models {sorted(models)}")
+    groups = [{"params": trainable(models[name]), "lr": rate} for name, rate in lr.items()]
+    return torch.optim.Adam([g for g in groups if g["params"]], fused=True)
 
 
 def train(models: Mapping[str, nn.Module], loss_fn: LossFn, dataset: Dataset, *, steps: int, batch_size: int,
-          lr: float, seed: int, state_dir: str | Path, checkpoint_every: int, log_every: int,
+          lr: float | Mapping[str, float], seed: int, state_dir: str | Path, checkpoint_every: int, log_every: int,
           live_dir: str | Path | None = None, workers: int = 0, runtime: Runtime | None = None,
           fingerprint: str = "", desc: str = "train", progress: bool = True) -> TrainResult:
     """Train `models` (in place) with Adam for `steps` steps of global batch `batch_size`.
