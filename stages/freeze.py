@@ -25,4 +25,6 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from stages.cli import run_main  # one clear line for a user-caused error
+
+    raise SystemExit(run_main(main))

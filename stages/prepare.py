@@ -140,4 +140,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from stages.cli import run_main  # one clear line for a user-caused error
+
+    raise SystemExit(run_main(main))
