@@ -1,9 +1,10 @@
 """Figures: they are written, have the size figure_size promises, and mark what their captions say."""
+import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 from PIL import Image
 
-from bss.data.classes import VOID
+from bss.data.classes import CLASSES, VOID
 from bss.report import figures
 
 
@@ -78,3 +79,25 @@ def test_training_curves_from_dvclive_tsv(tmp_path):
     assert name == "lr" and steps.tolist() == list(range(10)) and values[1] == 0.5
     with pytest.raises(ValueError, match="no dvclive metric files"):
         figures.plot_training_curves(tmp_path / "empty", path)
+
+
+def test_contact_sheet_draws_the_dataset_palette_and_captions_missing_panels(tiny_data, tmp_path, monkeypatch):
+    from bss.data.snippets import PreparedSplit
+
+    closed = []  # contact_sheet closes its figure after saving; keep it to look at its panels
+    monkeypatch.setattr(plt, "close", closed.append)
+    data = tiny_data("k", splits={"snippets": 1, "test": 1, "odom_09": 2})
+    path = tmp_path / "prepared_k.png"
+    figures.contact_sheet(data, path)
+    assert path.stat().st_size > 10_000 and not list(tmp_path.glob(".*.tmp"))
+    axes = np.asarray(closed[0].axes).reshape(-1, 3)
+    captions = {row[0].get_ylabel(): [" ".join(t.get_text() for t in ax.texts) for ax in row] for row in axes}
+    assert sorted(captions) == ["odom_09[0] t0", "odom_09[1] t0", "snippets[0] t0", "snippets[0] t1",
+                                "snippets[0] t2", "test[0] t0"]
+    for title, row in captions.items():  # only the labeled test split has depth and labels to draw
+        assert row == (["", "", ""] if title.startswith("test") else ["", "no depth", "no labels"]), title
+    test_row = next(row for row in axes if row[0].get_ylabel() == "test[0] t0")
+    sample = PreparedSplit(data, "test")[0]
+    drawn = test_row[2].get_images()[0].get_array()
+    assert np.array_equal(drawn, figures.colorize(sample.labels[0], figures.palette("k")))
+    assert {h.get_label() for h in closed[0].legends[0].legend_handles} <= set(CLASSES["k"])

@@ -36,23 +36,6 @@ def test_prepare_writes_manifest_figure_and_is_byte_identical(tmp_path, tiny_par
         assert p.read_bytes() == (tmp_path / "again" / p.name).read_bytes(), p.name
 
 
-def test_contact_sheet_captions_the_panels_of_splits_without_labels(tiny_data, tmp_path, monkeypatch):
-    import matplotlib.pyplot as plt
-
-    closed = []  # contact_sheet closes its figure after saving; keep it to look at its panels
-    monkeypatch.setattr(plt, "close", closed.append)
-    data = tiny_data("k", splits={"snippets": 1, "test": 1, "odom_09": 2})
-    fig_path = tmp_path / "prepared_k.png"
-    prepare.contact_sheet(data, fig_path)
-    assert fig_path.stat().st_size > 10_000
-    axes = np.asarray(closed[0].axes).reshape(-1, 3)
-    captions = {row[0].get_ylabel(): [" ".join(t.get_text() for t in ax.texts) for ax in row] for row in axes}
-    assert sorted(captions) == ["odom_09[0] t0", "odom_09[1] t0", "snippets[0] t0", "snippets[0] t1",
-                                "snippets[0] t2", "test[0] t0"]
-    for title, row in captions.items():  # only the labeled test split has depth and labels to draw
-        assert row == (["", "", ""] if title.startswith("test") else ["", "no depth", "no labels"]), title
-
-
 @pytest.mark.parametrize("override, message", [
     ({"datasets.k.options": {"world": "mars"}}, r"datasets\.k: unknown synthetic world 'mars'"),
     ({"datasets.k.splits": {"snippets": 0}}, r"datasets\.k\.splits\.snippets"),

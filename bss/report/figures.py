@@ -1,11 +1,12 @@
-"""Figures (matplotlib, PNG): the qualitative grid of the paper's Figures 3 and 4, depth maps, training curves.
+"""Figures (matplotlib, PNG): the qualitative grid of the paper's Figures 3 and 4, depth maps, training curves
+and the contact sheet of a prepared dataset.
 
-Every figure has a fixed size (figure_size, no tight bounding box), so its pixel size is known in advance.
+Every figure has a fixed size (no tight bounding box), so its pixel size is known in advance (figure_size for
+the image grids). All share one class palette, one inverse-depth rendering and one atomic save.
 """
 from __future__ import annotations
 
 import csv
-import os
 from pathlib import Path
 
 import matplotlib
@@ -16,6 +17,8 @@ import numpy as np  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
 from bss.data.classes import CLASSES, VOID  # noqa: E402
+from bss.data.snippets import PreparedSplit, read_manifest  # noqa: E402
+from bss.io import atomic_write  # noqa: E402
 
 DPI = 100
 PANEL_IN = 2.0  # width of one image panel, inches
@@ -81,13 +84,12 @@ def figure_size(rows: int, cols: int, aspect: float, extra_in: float = 0.0) -> t
     return cols * PANEL_IN, rows * PANEL_IN * aspect + TITLE_IN + extra_in
 
 
-def _save(fig, png_path):
-    png_path = Path(png_path)
-    png_path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = png_path.with_name(png_path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=DPI, format="png")
-    plt.close(fig)
-    os.replace(tmp, png_path)
+def _save(fig, png_path, dpi: int = DPI) -> None:
+    """Write the figure to png_path atomically (bss.io) and close it."""
+    try:
+        atomic_write(png_path, lambda tmp: fig.savefig(tmp, dpi=dpi, format="png"))
+    finally:
+        plt.close(fig)
 
 
 def _grid(rows, cols, aspect, extra_in=0.0):
@@ -138,12 +140,21 @@ def _inverse(depth: np.ndarray) -> np.ndarray:
     return out
 
 
+def _show_inverse_depth(ax, depth: np.ndarray, aspect: str = "auto") -> None:
+    """Depth (H, W) metres, 0 = none, drawn as inverse depth (magma) from its minimum to its 95th percentile
+    (scale-free: the self-supervised model's depth has an arbitrary scale); no depth stays blank (white)."""
+    inv = _inverse(np.asarray(depth))
+    seen = inv[inv > 0]
+    vmin, vmax = (seen.min(), np.percentile(seen, 95)) if seen.size else (0.0, 1.0)
+    ax.imshow(np.where(inv > 0, inv, np.nan), cmap="magma", vmin=vmin, vmax=max(vmax, vmin + 1e-12),
+              aspect=aspect, interpolation="nearest")
+
+
 def depth_grid(images, gt_depths, predictions: dict[str, list], png_path, title: str) -> None:
     """Input | ground truth | one column per model's depth, all shown as inverse depth (magma).
 
     images: list of (H, W, 3) uint8; gt_depths: list of (Hd, Wd) metres (0 = none) or None entries;
-    predictions: {"supervised": [(H', W') depth, ...], ...}. Each panel spans its own minimum to 95th
-    percentile (scale-free, as the self-supervised model's depth has an arbitrary scale); no depth is white.
+    predictions: {"supervised": [(H', W') depth, ...], ...}. Each panel as _show_inverse_depth draws it.
     """
     names = list(predictions)
     if not images or any(len(v) != len(images) for v in predictions.values()) or len(gt_depths) != len(images):
@@ -159,11 +170,7 @@ def depth_grid(images, gt_depths, predictions: dict[str, list], png_path, title:
             if depth is None:
                 ax.text(0.5, 0.5, "no depth", ha="center", va="center", transform=ax.transAxes)
                 continue
-            inv = _inverse(np.asarray(depth))
-            seen = inv[inv > 0]
-            vmin, vmax = (seen.min(), np.percentile(seen, 95)) if seen.size else (0.0, 1.0)
-            ax.imshow(np.where(inv > 0, inv, np.nan), cmap="magma", vmin=vmin, vmax=max(vmax, vmin + 1e-12),
-                      aspect="auto", interpolation="nearest")
+            _show_inverse_depth(ax, depth)
         for c, header in enumerate(headers):
             if r == 0:
                 axes[r, c].set_title(header, fontsize=9)
@@ -211,3 +218,50 @@ def plot_training_curves(live_dir: str | Path, png_path: str | Path) -> None:
         ax.set_visible(False)
     fig.suptitle(f"training curves: {Path(live_dir).name}", fontsize=10)
     _save(fig, png_path)
+
+
+SHEET_ITEMS = 3  # items per split on the contact sheet
+SHEET_DPI = 110
+SHEET_PANEL_IN = 1.2  # height of one contact-sheet panel, inches
+
+
+def contact_sheet(data_dir: str | Path, png_path: str | Path, per_split: int = SHEET_ITEMS) -> None:
+    """A prepared folder at a glance: RGB | inverse depth | labels of evenly spaced items of each split (every
+    frame of one item of a snippet split); a panel the split has no data for is black with a caption."""
+    manifest = read_manifest(data_dir)
+    classes, colours = manifest["classes"], palette(manifest["dataset"])
+    rows, seen = [], set()
+    for split, info in manifest["splits"].items():
+        data = PreparedSplit(data_dir, split)
+        n = 1 if info["frames"] > 1 else min(per_split, len(data))  # one snippet shows all its frames
+        for i in np.linspace(0, len(data) - 1, n).round().astype(int):
+            s = data[int(i)]
+            for t in range(s.images.shape[0]):
+                labels = None if s.labels is None else s.labels[t]
+                if labels is not None:
+                    seen.update(int(v) for v in np.unique(labels) if v != VOID)
+                rows.append((f"{split}[{i}] t{t}", s.images[t], None if s.depth is None else s.depth[t], labels))
+    h, w = rows[0][1].shape[:2]
+    fig, axes = plt.subplots(len(rows), 3, figsize=(3 * SHEET_PANEL_IN * w / max(h, 1), 1.25 * len(rows) + 1.2),
+                             squeeze=False)
+    for r, (title, image, depth, labels) in enumerate(rows):
+        axes[r, 0].imshow(image, interpolation="nearest")
+        if depth is not None:  # its own size (real KITTI: the LiDAR's), drawn in the panel of the image
+            _show_inverse_depth(axes[r, 1], depth, aspect="equal" if depth.shape == (h, w) else "auto")
+        if labels is not None:
+            axes[r, 2].imshow(colorize(labels, colours), interpolation="nearest")
+        for c, missing in ((1, depth is None and "no depth"), (2, labels is None and "no labels")):
+            if missing:
+                axes[r, c].imshow(np.zeros((h, w, 3), np.uint8))
+                axes[r, c].text(0.5, 0.5, missing, transform=axes[r, c].transAxes, ha="center", va="center",
+                                fontsize=7, color="0.8")
+        for c, ax in enumerate(axes[r]):
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if r == 0:
+                ax.set_title(("RGB", "inverse depth", "labels")[c], fontsize=8)
+        axes[r, 0].set_ylabel(title, fontsize=6, rotation=0, ha="right", va="center")
+    handles = [Patch(color=colours[k] / 255, label=classes[k]) for k in sorted(seen)]
+    fig.legend(handles=handles, loc="lower center", ncol=6, fontsize=6, frameon=False)
+    fig.tight_layout(rect=(0, 0.04 + 0.01 * len(handles) / 6, 1, 1))
+    _save(fig, png_path, dpi=SHEET_DPI)

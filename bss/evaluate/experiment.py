@@ -1,0 +1,275 @@
+"""One experiment's evaluation (paper §IV, Tables I-IV): the supervised baseline, the bootstrapped model and
+(optionally) the self-supervised-only model on the test dataset's prepared splits.
+
+Segmentation on split "test" (sup vs boot); depth on "test_depth" when present, else "test" (sup, self,
+boot); ATE on "odom_09" / "odom_10" when present (boot and self pose nets). Each evaluator is one function
+that loads its checkpoints, scores them and draws its figure, returning a Section; evaluate_experiment
+checks the data and assembles the sections into the flat metrics (for `dvc metrics diff`) and info.json.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+import torch
+from torch import nn
+
+from bss.config import EvalConfig
+from bss.data.classes import CLASSES
+from bss.data.snippets import PreparedSplit, read_manifest
+from bss.evaluate import class_slug
+from bss.evaluate import depth as depth_eval
+from bss.evaluate import odometry
+from bss.evaluate.segmentation import SegmentationMeter, eval_spec
+from bss.io import write_text_atomic
+from bss.nets import load_model, to_device
+from bss.report import figures
+
+# Inference batch; results do not depend on it (eval mode: BatchNorm uses its running statistics).
+BATCH = 8
+ODOMETRY_SPLITS = {"09": "odom_09", "10": "odom_10"}
+MODEL_NAMES = {"sup": "supervised", "boot": "bootstrapped", "self": "self-supervised only"}
+
+
+@dataclass(frozen=True)
+class Setting:
+    """What every evaluator needs: the experiment, its data and where its files go."""
+
+    exp: str
+    data_dir: Path
+    sizes: dict[str, int]  # split name -> item count (prepared manifest)
+    supervised: str  # dataset the models were trained on (their classes)
+    test: str  # dataset evaluated
+    cfg: EvalConfig
+    device: torch.device
+    out_dir: Path  # confusion matrices
+    fig_dir: Path
+
+
+@dataclass
+class Section:
+    """One evaluator's share of the report: metrics, its info.json entry, figures, checkpoints and widths."""
+
+    info: dict
+    metrics: dict[str, float] = field(default_factory=dict)
+    figures: list[dict] = field(default_factory=list)  # {"path", "caption"}
+    checkpoints: dict[str, str] = field(default_factory=dict)
+    widths: dict[str, float] = field(default_factory=dict)
+
+    def load(self, folders: Mapping[str, Path | None], filename: str, arch: str, device) -> tuple[dict, dict]:
+        """({name: eval-mode model}, {name: checkpoint meta}) of <folder>/<filename> for each given folder."""
+        models, metas = {}, {}
+        for name, folder in folders.items():
+            if folder is None:
+                continue
+            path = Path(folder) / filename
+            model, metas[name] = load_model(path, arch=arch, map_location="cpu")
+            models[name] = to_device(model, device).eval()
+            self.checkpoints[f"{name}_{path.stem}"] = str(path)
+            self.widths[arch] = metas[name]["cfg"]["width"]
+        return models, metas
+
+
+def evaluate_experiment(exp: str, data_dir, folders: Mapping[str, Path | None], supervised: str, test: str,
+                        cfg: EvalConfig, device: torch.device, out_dir, fig_dir) -> tuple[dict, dict]:
+    """(flat metrics, info) of one experiment; writes <out_dir>/confusion_{sup,boot}.csv and the figures.
+
+    folders: {"sup": ..., "boot": ..., "self": ... or None} checkpoint folders (depth.pt, seg.pt, pose.pt).
+    """
+    data_dir = Path(data_dir)
+    manifest = read_manifest(data_dir)
+    if manifest["dataset"] != test:
+        raise ValueError(f"{data_dir}: holds dataset {manifest['dataset']!r}, but experiment {exp} "
+                         f"tests on {test!r} (params experiments.{exp}.test)")
+    if tuple(manifest["classes"]) != CLASSES[test]:
+        raise ValueError(f"{data_dir}: manifest classes {manifest['classes']} are not {test}'s "
+                         f"{list(CLASSES[test])} (bss.data.classes)")
+    sizes = {name: int(split["count"]) for name, split in manifest["splits"].items()}
+    if "test" not in sizes:
+        raise ValueError(f"{data_dir}: no 'test' split (found {sorted(sizes)})")
+    height, width = manifest["resolution"]
+    setting = Setting(exp, data_dir, sizes, supervised, test, cfg, device, Path(out_dir), Path(fig_dir))
+
+    metrics: dict[str, float] = {"n_test": sizes["test"]}
+    info = {"exp": exp, "supervised": supervised, "test": test,
+            "data": {"dataset": test, "source": manifest["source"], "height": height, "width": width,
+                     "n_test": sizes["test"], "splits": sizes, "path": str(data_dir)},
+            "device": str(device), "checkpoints": {}, "widths": {}, "figures": []}
+    with torch.inference_mode():
+        for key, evaluate in (("segmentation", evaluate_segmentation), ("depth", evaluate_depth),
+                              ("odometry", evaluate_odometry)):
+            section = evaluate(setting, folders)
+            metrics.update(section.metrics)
+            info[key] = section.info
+            info["figures"] += section.figures
+            info["checkpoints"].update(section.checkpoints)
+            info["widths"].update(section.widths)
+    return metrics, info
+
+
+def evaluate_segmentation(s: Setting, folders: Mapping[str, Path | None]) -> Section:
+    """Tables I, II: class IoU of sup and boot on split "test"; confusion matrices; the qualitative grid."""
+    section = Section(info={})
+    models, metas = section.load({"sup": folders["sup"], "boot": folders["boot"]}, "seg.pt", "adapnet", s.device)
+    expected = len(CLASSES[s.supervised])
+    for name, meta in metas.items():
+        if meta["cfg"]["num_classes"] != expected:
+            raise ValueError(f"{section.checkpoints[f'{name}_seg']}: predicts {meta['cfg']['num_classes']} "
+                             f"classes, expected {expected} ({s.supervised}, params experiments.{s.exp}.supervised)")
+    spec = eval_spec(s.supervised, s.test)
+    section.info = {"split": "test", "protocol": (
+        "one confusion matrix over the test set; void ignored; IoU = TP/(TP+FP+FN) in %; mean over "
+        "evaluated classes, skipping those absent from both ground truth and prediction"),
+        "mapping": spec.note, "evaluated_classes": [spec.class_names[c] for c in spec.evaluated],
+        "skipped_classes": {}}
+    meters, rows = _predict_segmentation(s, models, spec, _figure_indices(s.sizes["test"], s.cfg.figure_samples))
+    if meters is None:
+        return section
+    for name, meter in meters.items():
+        result = meter.result()
+        if not np.isnan(result.miou):
+            section.metrics[f"{name}_miou"] = result.miou
+        section.metrics.update({f"{name}_iou_{class_slug(c)}": v for c, v in result.per_class().items()})
+        section.info["skipped_classes"][name] = result.skipped
+        _write_confusion(s.out_dir / f"confusion_{name}.csv", meter)
+    path = s.fig_dir / "qualitative.png"
+    figures.qualitative_grid(rows["images"], rows["gt"], rows["sup"], rows["boot"], spec.class_names,
+                             figures.palette(s.test), path,
+                             f"{s.exp}: segmentation on {s.test} test (evenly spaced images)")
+    section.figures.append({"path": str(path), "caption": (
+        "input | ground truth | supervised | bootstrapped | pixels the bootstrap fixed (green) and broke (red)")})
+    return section
+
+
+def evaluate_depth(s: Setting, folders: Mapping[str, Path | None]) -> Section:
+    """Table III: Eigen depth metrics of sup, self and boot (median-scaled); the depth grid."""
+    section = Section(info={})
+    # The order sets the depth figure's columns.
+    models, _ = section.load({"sup": folders["sup"], "self": folders.get("self"), "boot": folders["boot"]},
+                             "depth.pt", "dispnet", s.device)
+    split = "test_depth" if "test_depth" in s.sizes else "test"
+    protocol = depth_eval.protocol_for(s.test, s.cfg.outdoor_depth, s.cfg.indoor_depth)
+    section.info = {"split": split, "protocol": protocol.describe(),
+                    "prediction": "depth = 1/disp (DispNet scale 0), resized bilinearly to the ground truth size",
+                    "scale": "mean of the per-image median-scaling factors"}
+    meters, rows = _predict_depth(s, split, models, protocol, _figure_indices(s.sizes[split], s.cfg.figure_samples))
+    if meters is None:
+        return section
+    first = next(iter(meters.values()))
+    section.metrics["n_test_depth"] = first.count
+    section.info["n_without_valid_gt"] = first.skipped
+    for name, meter in meters.items():
+        section.metrics.update({f"{name}_{k}": v for k, v in meter.result().items()})
+    path = s.fig_dir / "depth.png"
+    figures.depth_grid(rows["images"], rows["gt"], {MODEL_NAMES[n]: rows[n] for n in models}, path,
+                       f"{s.exp}: depth on {s.test} {split} (evenly spaced images)")
+    section.figures.append({"path": str(path), "caption": (
+        "input | ground-truth inverse depth | " + " | ".join(MODEL_NAMES[n] for n in models)
+        + " (inverse depth, each panel from its minimum to its 95th percentile)")})
+    return section
+
+
+def evaluate_odometry(s: Setting, folders: Mapping[str, Path | None]) -> Section:
+    """Table IV: ATE mean and std over the snippets of each odometry sequence, for boot and self."""
+    snippet = s.cfg.ate_snippet
+    section = Section(info={"snippet": snippet, "protocol": (
+        "SfMLearner ATE: first-frame alignment, one least-squares scale, sqrt(sum sq err)/N per snippet, "
+        "mean and std over snippets"), "chaining": (
+        f"our PoseNet sees 3 frames; {snippet}-frame trajectories chain windows (0,1,2), (2,3,4), ..."),
+        "sequences": {}})
+    models, _ = section.load({"boot": folders["boot"], "self": folders.get("self")}, "pose.pt", "posenet", s.device)
+    for seq, split in ODOMETRY_SPLITS.items():
+        if split not in s.sizes:
+            continue
+        for name, err in _predict_ate(s, split, models).items():
+            stats = odometry.summarize(err)
+            section.metrics[f"{name}_ate{seq}_mean"] = stats["mean"]
+            section.metrics[f"{name}_ate{seq}_std"] = stats["std"]
+            section.metrics[f"n_ate{seq}"] = stats["n"]
+        section.info["sequences"][seq] = {"split": split, "frames": s.sizes[split]}
+    return section
+
+
+def _batches(split: PreparedSplit):
+    """(indices, samples, images (B, 3, H, W) float [0, 1]) over the whole split in order."""
+    for start in range(0, len(split), BATCH):
+        chunk = list(range(start, min(start + BATCH, len(split))))
+        samples = [split[i] for i in chunk]
+        images = torch.from_numpy(np.stack([s.images[0] for s in samples])).permute(0, 3, 1, 2).float() / 255.0
+        yield chunk, samples, images
+
+
+def _figure_indices(n: int, k: int) -> set[int]:
+    """k evenly spaced test indices: the figures show typical images, not ones picked for improvement."""
+    return set(np.linspace(0, n - 1, min(k, n)).round().astype(int).tolist()) if n else set()
+
+
+def _predict_segmentation(s: Setting, models: dict[str, nn.Module], spec, fig_indices: set[int]):
+    """(meters, figure rows) of each model over split "test"; (None, None) when it has no labels."""
+    split = PreparedSplit(s.data_dir, "test")
+    if not split.fields["labels"]:
+        return None, None
+    meters = {name: SegmentationMeter(spec, s.device) for name in models}
+    rows = {"images": [], "gt": [], **{name: [] for name in models}}
+    for chunk, samples, images in _batches(split):
+        gt = torch.from_numpy(np.stack([x.labels[0] for x in samples])).long().to(s.device)
+        preds = {}
+        for name, model in models.items():
+            preds[name] = model(images.to(s.device))[0].argmax(dim=1)  # main (full-resolution) output
+            meters[name].update(preds[name], gt)
+        for j, i in enumerate(chunk):
+            if i in fig_indices:
+                rows["images"].append(samples[j].images[0])
+                rows["gt"].append(meters["sup"].map_gt(gt[j]).cpu().numpy())
+                for name, pred in preds.items():
+                    rows[name].append(meters[name].map_pred(pred[j]).cpu().numpy())
+    return meters, rows
+
+
+def _predict_depth(s: Setting, split_name: str, models: dict[str, nn.Module], protocol, fig_indices: set[int]):
+    """(meters, figure rows) of each model over one split; (None, None) when it has no depth."""
+    split = PreparedSplit(s.data_dir, split_name)
+    if not split.fields["depth"]:
+        return None, None
+    meters = {name: depth_eval.DepthMeter(protocol) for name in models}
+    rows = {"images": [], "gt": [], **{name: [] for name in models}}
+    for chunk, samples, images in _batches(split):
+        disps = {name: model(images.to(s.device)).disps[0] for name, model in models.items()}  # (B,1,H,W)
+        for j, i in enumerate(chunk):
+            gt = samples[j].depth[0]  # (Hd, Wd): its own size, e.g. KITTI's 375x1242
+            for name, disp in disps.items():
+                meters[name].update(gt, depth_eval.disp_to_depth(disp[j:j + 1], gt.shape)[0])
+            if i in fig_indices:
+                rows["images"].append(samples[j].images[0])
+                rows["gt"].append(gt)
+                for name, disp in disps.items():
+                    rows[name].append(depth_eval.disp_to_depth(disp[j:j + 1], disp.shape[-2:])[0])
+    return meters, rows
+
+
+def _predict_ate(s: Setting, split_name: str, models: dict[str, nn.Module]) -> dict[str, np.ndarray]:
+    """ATE per snippet of one odometry sequence for each pose net."""
+    split = PreparedSplit(s.data_dir, split_name)
+    poses = [None] * len(split)
+
+    def load_frame(i):
+        sample = split[i]
+        if sample.poses is None:
+            raise ValueError(f"{s.data_dir}: split {split_name} item {i} has no ground-truth pose")
+        poses[i] = sample.poses[0]
+        return sample.images[0]
+
+    windows = odometry.predict_windows(models, load_frame, len(split), s.device, BATCH)
+    gt = np.stack(poses)
+    return {name: odometry.sequence_ate(w, gt, s.cfg.ate_snippet) for name, w in windows.items()}
+
+
+def _write_confusion(path: Path, meter: SegmentationMeter) -> None:
+    """CSV: one row per ground-truth class, one column per predicted class plus "other"."""
+    names = list(meter.spec.class_names) + ["other"]
+    lines = ["gt\\pred," + ",".join(names)]
+    lines += [f"{meter.spec.class_names[r]}," + ",".join(str(int(v)) for v in row)
+              for r, row in enumerate(meter.cm.cpu().numpy())]
+    write_text_atomic(path, "\n".join(lines) + "\n")
