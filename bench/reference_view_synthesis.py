@@ -1,11 +1,13 @@
-"""A deliberately plain reference of the view-synthesis losses (eqs. 1-4), written the way the public code does
-it: Python loops over scales and the 4 directed pairs, one :func:`bss.geometry.inverse_warp` per pair (each
-re-doing its own back-projection), a general matrix inverse for the reversed poses, and SSIM from five
-``avg_pool2d`` calls on a reflection-padded image (monodepth2's SSIM module with the paper's 3x3 box).
+"""The view-synthesis losses (eqs. 1-4) the plain way: Python loops over scales and the 4 directed pairs, each
+pair one :func:`bss.geometry.inverse_warp` (eq. 1, re-doing its own back-projection) and one call of each
+per-equation loss of bss.losses, :func:`photometric_loss` (eq. 2), :func:`ssim_loss` (eq. 3) and
+:func:`semantic_consistency_loss` (eq. 4); a general matrix inverse for the reversed poses.
 
-The benchmark times it against :func:`bss.losses.view_synthesis_terms`, and
-tests/test_view_synthesis_reference.py checks that both agree in value and gradient. Nothing here is shared
-with bss.losses beyond the geometry, so a change to the fast path cannot move the reference.
+It is the definition that the fused training path :func:`bss.losses.view_synthesis_terms` (one batched
+projection and warp per scale, shared SSIM statistics) is held to: tests/test_view_synthesis_reference.py
+checks that both agree in value and gradient in float64, and the benchmark times one against the other.
+Beyond the per-equation functions and the geometry, nothing is shared with the fused path, so a change to it
+cannot move the reference.
 """
 from __future__ import annotations
 
@@ -13,28 +15,11 @@ import torch
 import torch.nn.functional as F
 
 from bss.geometry import inverse_warp, pose_vec2mat, scale_intrinsics
-from bss.losses import SSIM_C1, SSIM_C2, SnippetTerms
+from bss.losses import SnippetTerms, photometric_loss, semantic_consistency_loss, ssim_loss
 
 # (target, source) frame indices of the directed pairs, and which pose-net output gives T_{target->source}:
 # (index, inverted?) with poses[:, 0] = T_{t2->t1}, poses[:, 1] = T_{t2->t3}.
 PAIRS = (((0, 1), (0, True)), ((1, 0), (0, False)), ((1, 2), (1, False)), ((2, 1), (1, True)))
-
-
-def _masked_mean(err: torch.Tensor, valid: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
-    """(B, 1, H, W) error -> the batch mean of sum_p V O err / max(|V|, 1)."""
-    weight = valid if mask is None else valid * mask
-    return ((err * weight).sum(dim=(1, 2, 3)) / valid.sum(dim=(1, 2, 3)).clamp_min(1.0)).mean()
-
-
-def _ssim(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-    pool = lambda t: F.avg_pool2d(F.pad(t, (1, 1, 1, 1), mode="reflect"), 3, 1)  # noqa: E731
-    mu_x, mu_y = pool(x), pool(y)
-    sigma_x = pool(x * x) - mu_x * mu_x
-    sigma_y = pool(y * y) - mu_y * mu_y
-    sigma_xy = pool(x * y) - mu_x * mu_y
-    num = (2 * mu_x * mu_y + SSIM_C1) * (2 * sigma_xy + SSIM_C2)
-    den = (mu_x * mu_x + mu_y * mu_y + SSIM_C1) * (sigma_x + sigma_y + SSIM_C2)
-    return num / den
 
 
 def reference_view_synthesis(batch: SnippetTerms) -> dict[str, torch.Tensor]:
@@ -62,12 +47,9 @@ def reference_view_synthesis(batch: SnippetTerms) -> dict[str, torch.Tensor]:
             T = torch.linalg.inv(poses[pose_index]) if inverted else poses[pose_index]
             depth = 1.0 / disp[:, t]
             warped, valid = inverse_warp(images[:, src], depth, T, K)
-            target = images[:, t]
-            add("photometric", _masked_mean((warped - target).abs().mean(dim=1, keepdim=True), valid, mask[:, t]))
-            add("ssim", _masked_mean((1 - _ssim(target, warped)).mean(dim=1, keepdim=True), valid, mask[:, t]))
-            if probs is not None:
-                # Detached geometry and mask: L_sc trains the segmentation network only.
-                warped_probs, valid = inverse_warp(probs[:, src], depth.detach(), T.detach(), K)
-                error = (warped_probs - probs[:, t]).abs().sum(dim=1, keepdim=True)
-                add("semantic_consistency", _masked_mean(error, valid, mask[:, t].detach()))
+            add("photometric", photometric_loss(images[:, t], warped, valid, mask[:, t]))
+            add("ssim", ssim_loss(images[:, t], warped, valid, mask[:, t]))
+            if probs is not None:  # eq. 4 detaches depth, pose and mask itself
+                add("semantic_consistency", semantic_consistency_loss(probs[:, t], probs[:, src], depth, T, K,
+                                                                      mask[:, t]))
     return totals

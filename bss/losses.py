@@ -1,6 +1,14 @@
 """The seven losses of the bootstrapped self-supervised stage (paper §III-C, eqs. 2-8) and their total over
 scales, frames and neighbours (§III-D).
 
+Two layers: one small function per equation (:func:`photometric_loss` eq. 2, :func:`ssim_loss` eq. 3,
+:func:`semantic_consistency_loss` eq. 4, :func:`smoothness_loss` eq. 5, :func:`outlier_loss` eq. 6,
+:func:`depth_prior_loss` eq. 7, :func:`semantic_prior_loss` eq. 8) is the definition; the training path
+(:func:`snippet_loss` through :func:`view_synthesis_terms` and :func:`prior_terms`) applies them to whole
+snippets. :func:`prior_terms` calls the per-equation functions; :func:`view_synthesis_terms` fuses eqs. 1-4
+over all pairs and scales for speed, and is tested against a per-pair loop over the per-equation functions
+(bench/reference_view_synthesis.py) in value and gradient.
+
 Conventions:
 - Means, not sums: every loss averages over pixels (and over colour channels for L_pho / L_SSIM), so a weight
   means the same at every resolution. The consistency losses divide by |V| as in eqs. 2-4:
@@ -113,7 +121,7 @@ def _box3(x: torch.Tensor) -> torch.Tensor:
     """3x3 local mean with reflection padding; (N, C, H, W) -> (N, C, H, W), contiguous.
 
     A depthwise convolution in channels-last layout rather than avg_pool2d: on 2 CPU cores about 4x faster
-    forward and backward at these sizes (the plain reference of bench/view_synthesis.py keeps avg_pool2d).
+    forward and backward at these sizes (the per-equation :func:`ssim` keeps avg_pool2d).
     The result is made contiguous again: elementwise ops that mix layouts take a slow path.
     """
     c = x.shape[1]
@@ -157,6 +165,10 @@ def _ssim_against(stats: _TargetStats, x: torch.Tensor, y: torch.Tensor) -> torc
 def ssim(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     """SSIM map over 3x3 patches (eq. 3's SSIM(p', p)), reflection padding, c1 = 0.01^2, c2 = 0.03^2.
 
+    The paper's formula as written, with the local means, variances and covariance of five 3x3 box filters
+    (monodepth2's SSIM with the paper's window); the fused training path computes the same from statistics
+    shared between pairs and is tested against this.
+
     Args:
         x, y: (B, C, H, W) with H, W >= 2, values in [0, 1].
     Returns:
@@ -167,7 +179,15 @@ def ssim(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     if x.shape[2] < 2 or x.shape[3] < 2:
         raise ValueError(f"x: SSIM's reflection padding needs H, W >= 2, got {tuple(x.shape)}")
     # Hand-written: kornia.metrics.ssim uses an 11x11 Gaussian window; the paper uses a 3x3 box.
-    return _ssim_against(_TargetStats.of(x), x, y)
+    def local_mean(t):
+        return F.avg_pool2d(F.pad(t, (1, 1, 1, 1), mode="reflect"), 3, stride=1)
+
+    mu_x, mu_y = local_mean(x), local_mean(y)
+    var_x = local_mean(x * x) - mu_x * mu_x
+    var_y = local_mean(y * y) - mu_y * mu_y
+    cov_xy = local_mean(x * y) - mu_x * mu_y
+    return ((2 * mu_x * mu_y + SSIM_C1) * (2 * cov_xy + SSIM_C2)
+            / ((mu_x * mu_x + mu_y * mu_y + SSIM_C1) * (var_x + var_y + SSIM_C2)))
 
 
 def ssim_loss(

@@ -72,18 +72,29 @@ def eval_spec(model_dataset: str, test_dataset: str) -> SegEvalSpec:
 def confusion_matrix(pred: torch.Tensor, gt: torch.Tensor, num_classes: int) -> torch.Tensor:
     """Confusion counts (C, C+1): rows ground truth 0..C-1, columns prediction 0..C (C = "other").
 
-    pred: (B, H, W) long in [0, C]; gt: (B, H, W) long in [0, C-1] or VOID (ignored). Runs on pred's device.
+    pred: (B, H, W) integer in [0, C] at every pixel, void ones included; gt: (B, H, W) integer in [0, C-1] or
+    VOID (ignored). Runs on pred's device.
     """
     if pred.shape != gt.shape or pred.dim() != 3:
         raise ValueError(f"pred and gt must both be (B, H, W); got {tuple(pred.shape)} and {tuple(gt.shape)}")
-    keep = gt != VOID
-    gt_kept, pred_kept = gt[keep].long(), pred[keep].long()
-    if gt_kept.numel() and (int(gt_kept.min()) < 0 or int(gt_kept.max()) >= num_classes):
-        raise ValueError(f"gt holds labels outside 0..{num_classes - 1} and {VOID} (void)")
-    if pred_kept.numel() and (int(pred_kept.min()) < 0 or int(pred_kept.max()) > num_classes):
+    stride = num_classes + 1
+    if gt.numel() == 0:
+        return torch.zeros(num_classes, stride, dtype=torch.long, device=pred.device)
+    gt, pred = gt.long(), pred.long()
+    # One host sync for all four bounds. They also keep the flat index below inside its VOID + 1 rows.
+    gt_lo, gt_hi, pred_lo, pred_hi = torch.stack([*torch.aminmax(gt), *torch.aminmax(pred)]).tolist()
+    gt_error = f"gt holds labels outside 0..{num_classes - 1} and {VOID} (void)"
+    if gt_lo < 0 or gt_hi > VOID:
+        raise ValueError(gt_error)
+    if pred_lo < 0 or pred_hi > num_classes:
         raise ValueError(f"pred holds indices outside 0..{num_classes} ({num_classes} = other)")
-    counts = torch.bincount(gt_kept * (num_classes + 1) + pred_kept, minlength=num_classes * (num_classes + 1))
-    return counts.reshape(num_classes, num_classes + 1)
+    # Every pixel, void included, counts at gt * (C+1) + pred: void pixels fill row VOID, which is dropped.
+    # A boolean gather of the non-void pixels instead (a nonzero pass and two copies) took 2/3 of the time.
+    counts = torch.bincount(torch.add(pred, gt, alpha=stride).flatten(), minlength=(VOID + 1) * stride)
+    counts = counts.reshape(VOID + 1, stride)
+    if counts[num_classes:VOID].any():  # labels C..VOID-1: neither a class nor void
+        raise ValueError(gt_error)
+    return counts[:num_classes]
 
 
 @dataclass
@@ -122,30 +133,53 @@ def iou_from_confusion(cm: torch.Tensor | np.ndarray, class_names: tuple[str, ..
     return SegmentationResult(tuple(class_names), iou, miou, evaluated, skipped)
 
 
+# What the meter's gt table gives labels that are neither a class nor void (then reported as an error).
+_NOT_A_LABEL = -1
+
+
+def _lookup(table: torch.Tensor, x: torch.Tensor) -> torch.Tensor | None:
+    """table[x] for an integer (B, H, W) x, or None where x holds values outside the table's indices.
+
+    index_select, not table[x]: on CPU it is about 3x faster for an image of labels, and it never wraps
+    negative indices around.
+    """
+    x = x.long()
+    if x.numel():
+        lo, hi = torch.stack(torch.aminmax(x)).tolist()  # one host sync
+        if lo < 0 or hi >= len(table):
+            return None
+    return table.index_select(0, x.flatten()).view_as(x)
+
+
 class SegmentationMeter:
     """Accumulates one confusion matrix over a test set for one model (spec gives the class mapping)."""
 
     def __init__(self, spec: SegEvalSpec, device: torch.device | str = "cpu"):
         self.spec = spec
         self._pred_lut = torch.as_tensor(spec.pred_lut, device=device)
-        # gt LUT over 256 values so void (255) stays void after the lookup.
-        gt_lut = np.full(256, VOID, dtype=np.int64)
+        # gt LUT over 256 values so void (255) stays void after the lookup; labels C..254 are errors.
+        gt_lut = np.full(256, _NOT_A_LABEL, dtype=np.int64)
         gt_lut[: spec.num_classes] = spec.gt_lut
+        gt_lut[VOID] = VOID
         self._gt_lut = torch.as_tensor(gt_lut, device=device)
         self.cm = torch.zeros(spec.num_classes, spec.num_classes + 1, dtype=torch.long, device=device)
 
     def map_pred(self, pred: torch.Tensor) -> torch.Tensor:
         """Model class indices (B, H, W) -> test class indices, C = other."""
-        return self._pred_lut[pred.long()]
+        mapped = _lookup(self._pred_lut, pred)
+        if mapped is None:
+            raise ValueError(f"pred holds model class indices outside 0..{len(self._pred_lut) - 1}")
+        return mapped
 
     def map_gt(self, gt: torch.Tensor) -> torch.Tensor:
         """Test labels (B, H, W) -> evaluated labels, VOID where not evaluated."""
-        gt = gt.long()
-        bad = (gt >= self.spec.num_classes) & (gt != VOID)
-        if bad.any():
+        mapped = _lookup(self._gt_lut, gt)
+        if mapped is None or (mapped.numel() and int(mapped.min()) == _NOT_A_LABEL):
+            gt = gt.long()
+            bad = ((gt < 0) | (gt >= self.spec.num_classes)) & (gt != VOID)
             raise ValueError(f"gt holds labels outside 0..{self.spec.num_classes - 1} and {VOID} (void), "
                              f"e.g. {int(gt[bad][0])}")
-        return self._gt_lut[gt]
+        return mapped
 
     def update(self, pred: torch.Tensor, gt: torch.Tensor) -> None:
         """pred: (B, H, W) model class indices; gt: (B, H, W) test labels with VOID."""
