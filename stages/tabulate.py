@@ -9,9 +9,9 @@ figures each info.json lists and the training curves found in <readme dir>/figur
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 
+from bss.io import write_text_atomic
 from bss.report import tables
 
 TRAINING_FIGURES = Path("figures") / "training"  # relative to the README; written by the training stages
@@ -36,10 +36,7 @@ def main(argv=None) -> list[Path]:
     written = tables.write_tables(built, args.out)
     readme = Path(args.readme)
     links = tables.figure_links(reports, readme, readme.parent / TRAINING_FIGURES)
-    readme.parent.mkdir(parents=True, exist_ok=True)
-    tmp = readme.with_name(readme.name + ".tmp")
-    tmp.write_text(tables.readme(built, links))
-    os.replace(tmp, readme)
+    write_text_atomic(readme, tables.readme(built, links))
     return written + [readme]
 
 

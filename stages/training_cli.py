@@ -1,22 +1,31 @@
-"""Command-line pieces shared by the training stages (supervise, bootstrap, selfsup)."""
+"""The run skeleton shared by the training stages (supervise, bootstrap, selfsup): parse the stage's own
+arguments and the common ones, load params, train, plot the training curves."""
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Callable, Sequence
 
+from bss.config import Params, load_params
 from bss.report.figures import plot_training_curves
 from bss.train.loop import is_main_process
 
+# (flag, type, help) of one required stage argument, e.g. ("--data", Path, "prepared data folder").
+StageArg = tuple[str, type, str]
 
-def add_training_args(parser: argparse.ArgumentParser) -> None:
-    """Add --out, --live, --curves and --params, after the stage's own arguments."""
+
+def run_training_stage(doc: str, stage_args: Sequence[StageArg],
+                       train: Callable[[argparse.Namespace, Params], None], argv: list[str] | None = None) -> None:
+    """Parse `stage_args` then --out, --live, --curves, --params; train(args, params); plot the dvclive curves
+    of --live to --curves, if asked, on the main process only (under torchrun every rank runs this)."""
+    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
+    for flag, kind, help_text in stage_args:
+        parser.add_argument(flag, required=True, type=kind, help=help_text)
     parser.add_argument("--out", required=True, type=Path, help="output folder for the checkpoints")
     parser.add_argument("--live", required=True, type=Path, help="dvclive folder for the training curves")
     parser.add_argument("--curves", type=Path, help="PNG of the training curves to write at the end")
     parser.add_argument("--params", default="params.yaml", type=Path)
-
-
-def write_curves(args: argparse.Namespace) -> None:
-    """Plot the dvclive curves of args.live to args.curves, if asked, on the main process only (DDP)."""
+    args = parser.parse_args(argv)
+    train(args, load_params(args.params))
     if args.curves and is_main_process():
         plot_training_curves(args.live, args.curves)

@@ -146,6 +146,17 @@ def test_tables_regenerate_from_metrics_alone_and_show_missing_experiments(tmp_p
     assert "53.0" in md1  # the paper's rows are there regardless
 
 
+def test_a_damaged_metrics_or_info_file_is_named_in_one_error(tmp_path):
+    _write(tmp_path, exps=("cs2k",))
+    (tmp_path / "eval" / "cs2k" / "info.json").write_text('{"data": ')
+    with pytest.raises(ValueError, match=r"cs2k[/\\]info\.json: not a valid evaluation info file"):
+        _run(tmp_path)
+    (tmp_path / "eval" / "cs2k" / "info.json").unlink()
+    (tmp_path / "metrics" / "cs2k.json").write_text("{")
+    with pytest.raises(ValueError, match=r"cs2k\.json: not a valid metrics file .*line 1 column 2"):
+        _run(tmp_path)
+
+
 def test_tabulate_runs_as_dvc_runs_it(tmp_path):
     """`python -m stages.tabulate` from the repo root, as dvc.yaml runs it (pandas' Markdown needs `tabulate`)."""
     _write(tmp_path, exps=("cs2cs",))

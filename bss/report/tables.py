@@ -7,7 +7,6 @@ CSV cells are numbers (deltas signed, empty where a value is missing); Markdown 
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 from dataclasses import dataclass, field
@@ -17,6 +16,7 @@ import pandas as pd
 
 from bss.data.classes import CITYSCAPES_11, SCANNET_20
 from bss.evaluate import class_slug  # no torch import: tabulate reads JSON only
+from bss.io import read_json, write_text_atomic
 from bss.report import paper_results as paper
 
 MISSING = "—"
@@ -44,13 +44,9 @@ def load_reports(metrics_dir: str | Path, info_dir: str | Path) -> dict[str, dic
     reports = {}
     for path in sorted(Path(metrics_dir).glob("*.json")):
         exp = path.stem
-        try:
-            metrics = json.loads(path.read_text())
-        except json.JSONDecodeError as error:
-            raise ValueError(f"{path}: not valid JSON ({error})") from None
         info_path = Path(info_dir) / exp / "info.json"
-        info = json.loads(info_path.read_text()) if info_path.is_file() else {}
-        reports[exp] = {"metrics": metrics, "info": info}
+        info = read_json(info_path, "evaluation info file") if info_path.is_file() else {}
+        reports[exp] = {"metrics": read_json(path, "metrics file"), "info": info}
     return reports
 
 
@@ -234,7 +230,7 @@ def write_tables(tables: list[Table], out_dir: str | Path) -> list[Path]:
     for table in tables:
         for suffix, text in ((".csv", table.frame.to_csv(index=False)), (".md", table_markdown(table))):
             path = out_dir / f"{table.name}{suffix}"
-            _atomic_write(path, text)
+            write_text_atomic(path, text)
             written.append(path)
     return written
 
@@ -267,9 +263,3 @@ def figure_links(reports: dict, readme_path: str | Path, training_dir: str | Pat
         for png in sorted(Path(training_dir).glob("*.png")):
             links.append((f"training curves: {png.stem}", os.path.relpath(png.resolve(), base)))
     return links
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
