@@ -73,7 +73,8 @@ def resolve_device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if name == "cuda" and not torch.cuda.is_available():
-        raise RuntimeError("device: cuda was requested in params but torch sees no CUDA device")
+        # A ValueError like every bad params value: the stages print it as one line (stages.cli).
+        raise ValueError("params device: 'cuda' requested but torch sees no CUDA device (use 'auto' or 'cpu')")
     if name not in ("cpu", "cuda"):
         raise ValueError(f"device: expected 'auto', 'cpu' or 'cuda', got {name!r}")
     return torch.device(name)
