@@ -242,3 +242,15 @@ def test_evaluate_stage_sun2sn_scores_19_shared_classes_with_indoor_caps(tmp_pat
     assert not any("ate" in k or k.startswith("self_") for k in metrics)
     header = (out / "eval" / "confusion_sup.csv").read_text().splitlines()[0]
     assert header.endswith(",otherfurniture,other")
+
+
+def test_evaluate_stage_resolves_the_device_as_training_does(tmp_path, tiny_params, monkeypatch):
+    import torch
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    args = ["--exp", "cs2k", "--data", str(tmp_path / "k"), "--sup", str(tmp_path / "sup"), "--boot",
+            str(tmp_path / "boot"), "--metrics", str(tmp_path / "m.json"), "--out", str(tmp_path / "eval"),
+            "--figures", str(tmp_path / "figures"), "--params", str(tiny_params({"device": "cuda"}))]
+    with pytest.raises(ValueError, match=r"params device: 'cuda' requested but torch sees no CUDA device"):
+        importlib.import_module("stages.evaluate").main(args)
+    assert not (tmp_path / "m.json").exists()
