@@ -1,5 +1,8 @@
-"""Rendered worlds: photometric consistency across views, moving objects, labels, depth, determinism."""
+"""Rendered worlds: photometric consistency across views, moving objects, labels, depth, determinism; the
+texture, material and furniture pieces of bss.data.synthetic."""
 from __future__ import annotations
+
+import hashlib
 
 import cv2
 import numpy as np
@@ -8,6 +11,11 @@ import pytest
 from bss.data import synthetic
 from bss.data.classes import CLASSES, SUN_TO_SCANNET, SUNRGBD_37, VOID
 from bss.data.synthetic import IndoorRoom, OutdoorWorld, WorldSpec, intrinsics, render, render_item
+from bss.data.synthetic.indoor import _INDOOR_STYLE, _ROOM_ITEMS
+from bss.data.synthetic.items import FURNITURE, WallFrame, build_furniture
+from bss.data.synthetic.materials import GLASS, MATERIALS, NOISE, SOFT, Surface
+from bss.data.synthetic.noise import lattice_hash, pulse, value_noise
+from bss.data.synthetic.scene import PRIMITIVE_COLUMNS, Primitives
 
 H, W = 64, 128
 
@@ -120,3 +128,107 @@ def test_indoor_class_coverage():
     sun_names = {SUNRGBD_37[i] for i in seen["sun"] if i != VOID}
     shared = {SUNRGBD_37[i] for i in SUN_TO_SCANNET}
     assert len(sun_names & shared) >= 15 and len(sun_names - shared) >= 8, sun_names
+
+
+# Primitive count and digest of what each furniture kind builds (4 random draws on one rotated wall, see
+# furniture_digest), recorded from the if-chain that the FURNITURE table replaced: same boxes, same draws.
+FURNITURE_DIGESTS = {
+    "sn": {
+        "bathtub": (8, "73c22e526cd01fde"), "bed": (8, "2b417c34bed39a73"), "bookshelf": (4, "f36f46bc95e9635b"),
+        "box": (4, "6ee339f6a7c78f4c"), "cabinet": (4, "47f3ba55ad06a824"), "counter": (9, "95b5f336993a6dec"),
+        "desk": (36, "9ea3746b13e3d023"), "dresser": (4, "6a8b1c015b1cbcd1"), "night stand": (4, "44a784b744aacb9f"),
+        "otherfurniture": (4, "55ba2ffcaf65cc0f"), "refrigerator": (4, "449b85a13dabaf85"),
+        "shelves": (17, "3fcb93ff75d8da0b"), "sofa": (8, "5f8dd3027c764633"), "table": (68, "3c266edf26238911"),
+        "television": (8, "f9d831ded29e9f07"), "toilet": (8, "a502553221a42dd6"),
+    },
+    "sun": {
+        "bathtub": (8, "535bf676eb003059"), "bed": (17, "84d14efe0cbb6da1"), "bookshelf": (4, "59d79cdf976e36dd"),
+        "box": (4, "bded72774e838737"), "cabinet": (4, "f5647a96830d2088"), "counter": (11, "7241a46402900fc4"),
+        "desk": (41, "99ad6ddee3263b42"), "dresser": (14, "3a896b13c80963c1"),
+        "night stand": (10, "521589e6043f0e93"), "otherfurniture": (4, "be746e616b9647d0"),
+        "refrigerator": (4, "dbfb6057478ce226"), "shelves": (17, "154d65a6ad7dac3c"),
+        "sofa": (12, "a1131f98796cd210"), "table": (68, "f4502408fd2a4be9"), "television": (8, "fec8942514fde9ca"),
+        "toilet": (8, "b586dbed941f4048"),
+    },
+}
+
+
+def furniture_digest(world: str, name: str) -> tuple[int, str]:
+    """Build `name` four times on one wall; (primitive count, digest of every column, depths and the next draw)."""
+    p = Primitives()
+    frame = WallFrame(p, (4.0, 5.0), np.array([0.0, -1.0]), np.array([-1.0, 0.0]), world)
+    tails = []
+    for seed in range(4):  # several draws, so that the random branches (lamps, sinks, chairs) show up
+        rng = np.random.default_rng([3, seed])
+        tails += [build_furniture(frame, name, 1.5, 1.2, rng, _INDOOR_STYLE[world]), rng.random()]
+    arr = p.arrays()
+    nums = np.concatenate([np.asarray(arr[k], np.float64).ravel() for k in PRIMITIVE_COLUMNS] + [tails])
+    return len(p.rows), hashlib.sha256((np.round(nums, 9) + 0.0).tobytes()).hexdigest()[:16]
+
+
+@pytest.mark.parametrize("world", ["sn", "sun"])
+def test_furniture_table_builds_the_same_pieces_as_before(world):
+    kinds = {n for names in _ROOM_ITEMS.values() for n in names}
+    assert kinds == set(FURNITURE) == set(FURNITURE_DIGESTS[world])
+    got = {name: furniture_digest(world, name) for name in sorted(kinds)}
+    assert got == FURNITURE_DIGESTS[world]
+
+
+def test_furniture_pieces_have_their_classes_and_depth():
+    p = Primitives()
+    frame = WallFrame(p, (0.0, 0.0), np.array([0.0, 1.0]), np.array([1.0, 0.0]), "sn")  # wall x = 0, room x > 0
+    depth = build_furniture(frame, "refrigerator", 1.0, 0.8, np.random.default_rng(0), _INDOOR_STYLE["sn"])
+    (row,) = p.rows
+    assert CLASSES["sn"][row[4]] == "refrigerator" and depth == 0.7
+    np.testing.assert_allclose(row[1], [0.35, 1.0, 0.9])  # centre: 0.35 m out, 1 m along, 0.9 m up
+    np.testing.assert_allclose(row[2], [0.4, 0.35, 0.9])  # half sizes (along, out, up) before the wall's yaw
+    assert row[3] == pytest.approx(-np.pi / 2)
+    with pytest.raises(ValueError, match="unknown furniture 'piano'; expected one of .*'bed'"):
+        build_furniture(frame, "piano", 1.0, 0.8, np.random.default_rng(0), _INDOOR_STYLE["sn"])
+
+
+def surface(n: int, footprint: float = 0.01, **override) -> Surface:
+    rng = np.random.default_rng(0)
+    fields = dict(s=rng.uniform(0, 5, n).astype(np.float32), t=rng.uniform(0, 5, n).astype(np.float32),
+                  axis=np.zeros(n, np.int64), footprint=np.full(n, footprint, np.float32),
+                  colour=np.tile(np.float32([0.6, 0.4, 0.2]), (n, 1)), colour2=np.zeros((n, 3), np.float32),
+                  param=np.full(n, 2.0, np.float32), seed=np.full(n, 5), point=np.zeros((n, 3)))
+    fields.update(override)
+    return Surface(**fields)
+
+
+def test_surface_checks_shapes_and_slices_rows():
+    sf = surface(6)
+    part = sf.rows(2, 5)
+    assert len(part.s) == 3 and part.colour.shape == (3, 3)
+    np.testing.assert_array_equal(part.t, sf.t[2:5])
+    with pytest.raises(ValueError, match=r"Surface.colour2: expected shape \(6, 3\) \(N = 6\), got \(6,\)"):
+        surface(6, colour2=np.zeros(6))
+    with pytest.raises(ValueError, match=r"Surface.seed: expected shape \(6,\)"):
+        surface(6, seed=np.zeros(5))
+
+
+@pytest.mark.parametrize("material", [NOISE, SOFT, GLASS])
+def test_materials_fade_to_their_mean_colour_below_the_pixel_footprint(material):
+    """When every noise octave is finer than a pixel, a mottled material shows its plain colour."""
+    fine = MATERIALS[material](surface(50), None)
+    coarse = MATERIALS[material](surface(50, footprint=1e3), None)
+    assert fine.shape == (50, 3) and fine[:, 0].std() > 0.01  # mottled at a fine footprint
+    np.testing.assert_allclose(coarse, np.tile([0.6, 0.4, 0.2], (50, 1)), rtol=1e-6)
+
+
+def test_value_noise_interpolates_the_lattice_hash():
+    ix, iy = np.array([0.0, 3.0, -2.0]), np.array([0.0, -7.0, 4.0])
+    np.testing.assert_array_equal(value_noise(ix, iy, 9), lattice_hash(ix, iy, 9))
+    mid = value_noise(np.float32([0.5]), np.float32([0.0]), 9)  # halfway between two lattice points
+    ends = lattice_hash(np.array([0, 1]), np.array([0, 0]), 9)
+    np.testing.assert_allclose(mid, ends.mean(), rtol=1e-6)
+    v = value_noise(np.linspace(-20, 20, 999), np.linspace(5, -3, 999), 1)
+    assert v.min() >= 0 and v.max() <= 1 and v.std() > 0.1
+
+
+def test_pulse_is_box_filtered_coverage():
+    x = np.array([0.1, 0.3, 0.7])  # pulses [0, 0.4) every 1.0
+    np.testing.assert_allclose(pulse(x, 1.0, 0.4, np.full(3, 1e-6)), [1, 1, 0])
+    np.testing.assert_allclose(pulse(x, 1.0, 0.4, np.full(3, 1.0)), [0.4, 0.4, 0.4])  # a pixel spans a period
+    np.testing.assert_allclose(pulse(np.array([0.4]), 1.0, 0.4, np.array([0.2])), [0.5])  # half on the edge

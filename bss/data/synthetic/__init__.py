@@ -1,0 +1,125 @@
+"""Rendered stand-in worlds for Cityscapes (`cs`), KITTI (`k`), ScanNet (`sn`) and SUN RGB-D (`sun`).
+
+A small numpy ray caster over analytic primitives (oriented boxes, vertical cylinders, spheres, the ground
+plane and room shells). Textures live in each object's own coordinates and shading is Lambertian with a
+fixed light, so a static surface looks the same from every view: the photometric assumption of the paper's
+eq. (2) holds exactly up to sampling. Texture octaves finer than the pixel footprint are faded out (the
+footprint is known analytically from depth), which keeps sampling differences between views small.
+Cars, cyclists and walking pedestrians move, so the outlier mask (eq. 6) has real violations to find.
+
+The worlds (classes of bss.data.classes; the gap between cs and k is palette, light and object mix, not
+geometry style):
+- cs: a straight-ish four-lane city street between continuous facades with window grids, tiled sidewalks,
+  parked and moving cars, many pedestrians, cyclists on the sidewalk path, poles with signs, street trees,
+  void bins; high sun, blue sky.
+- k: a curving two-lane rural road (so odometry has rotation), grass fields, many large trees, hedges and
+  wooden fences, a few houses, a footpath on one side, rare pedestrians and cyclists, oncoming cars only;
+  low warm sun, hazier sky.
+- sn: furnished rooms (bedroom, living room, kitchen, bathroom, office) with ScanNet's 20 classes; pale
+  walls, carpet or light wood; a hand-held camera (drift, 6-DoF shake) at 30 fps, ceiling is void.
+- sun: the same kinds of rooms in a warmer style (tiles, dark wood), more clutter and SUN RGB-D's 37 classes
+  (pillows, lamps, books, paper, mirrors, blinds, floor mats, people, ceiling ...); no otherfurniture.
+
+Hand-written rather than a graphics library because none is installed and the worlds need exact
+per-pixel depth, labels and poses; everything is vectorised per object over its screen-space bounding box.
+
+Modules: noise (texture building blocks), scene (primitives, light, cameras), materials (albedo and
+shading), raycast (the renderer), outdoor (cs, k), items (furniture), indoor (sn, sun). This module turns
+a dataset item reference into rendered views (`render_item`); it lives here, not in a submodule, because
+prepared shards record the loader by its module and name (bss.data.snippets), which must stay the same.
+"""
+from __future__ import annotations
+
+import functools
+import math
+import zlib
+from dataclasses import dataclass
+
+import numpy as np
+
+from bss.data.synthetic.indoor import IndoorRoom
+from bss.data.synthetic.outdoor import OutdoorWorld
+from bss.data.synthetic.raycast import render
+from bss.data.synthetic.scene import intrinsics
+
+__all__ = ["WORLDS", "OUTDOOR", "WorldSpec", "render_item", "render", "intrinsics", "OutdoorWorld", "IndoorRoom"]
+
+WORLDS = ("cs", "k", "sn", "sun")
+OUTDOOR = ("cs", "k")
+FPS_OUTDOOR = 10.0  # KITTI / Cityscapes frame rate
+FPS_INDOOR = 30.0  # ScanNet's
+
+
+@dataclass(frozen=True)
+class WorldSpec:
+    """Everything an item's rendering depends on besides its reference (picklable, stable repr)."""
+
+    world: str
+    seed: int
+    height: int
+    width: int
+    frame_skip: int = 10  # indoor snippets: frames between snippet frames at 30 fps
+
+
+def _split_seed(seed: int, split: str) -> int:
+    return (int(seed) * 1000003 + zlib.crc32(split.encode())) & 0x7FFFFFFF
+
+
+@functools.lru_cache(maxsize=8)
+def _outdoor(world: str, seed: int) -> OutdoorWorld:
+    return OutdoorWorld(world, seed)
+
+
+@functools.lru_cache(maxsize=64)
+def _room(world: str, seed: int) -> IndoorRoom:
+    return IndoorRoom(world, seed)
+
+
+def render_item(spec: WorldSpec, ref: tuple):
+    """Render item `ref` = (split, kind, index) of a world -> Sample.
+
+    frames: one labeled view (depth, labels, pose); snippets: 3 consecutive views (poses only, like unlabeled
+    video); sequence: frame `index` of one continuous drive (pose only).
+    """
+    from bss.data.snippets import Sample
+
+    split, kind, index = ref
+    sseed = _split_seed(spec.seed, split)
+    rng = np.random.default_rng([sseed, int(index)])
+    H, W = spec.height, spec.width
+    if spec.world in OUTDOOR:
+        world = _outdoor(spec.world, sseed)
+        K = intrinsics(H, W, world.style["hfov"])
+        lane = world.style["lane"]
+        if kind == "sequence":  # one drive per split: frame index at 10 Hz, ~9 m/s with gentle speed changes
+            along = 60.0 + 0.9 * index + 4.0 * math.sin(index / 40.0)
+            lat = lane + 0.3 * math.sin(index / 25.0)
+            views, span = [(along, lat, 0.0, 0.0, 0.0, index / FPS_OUTDOOR)], 0.0
+        else:
+            along0 = rng.uniform(50.0, 3000.0)
+            lat0 = lane + rng.uniform(-0.3, 0.3)
+            pitch, roll, dyaw = rng.normal(0, 0.01), rng.normal(0, 0.005), rng.normal(0, 0.03)
+            step = rng.uniform(0.5, 1.0)  # metres per frame: the baseline the photometric loss needs
+            n = 3 if kind == "snippets" else 1
+            views = [(along0 + k * step, lat0, pitch + rng.normal(0, 0.003), roll, dyaw + rng.normal(0, 0.004),
+                      k / FPS_OUTDOOR) for k in range(n)]
+            span = (n - 1) * step
+        out = []
+        for along, lat, pitch, roll, dyaw, t in views:
+            pose = world.camera(along, lat, pitch, roll, dyaw)
+            out.append((pose, *render(world.scene(views[0][0], t, span), world.env, K, pose, H, W)))
+    else:
+        per_room = 2  # views (or snippets) per furnished room
+        room = _room(spec.world, _split_seed(sseed, f"room{index // per_room}"))
+        K = intrinsics(H, W, room.style["hfov"])
+        pose_at = room.trajectory(rng)
+        n = 3 if kind == "snippets" else 1
+        out = []
+        for k in range(n):
+            pose = pose_at(k * spec.frame_skip / FPS_INDOOR)
+            out.append((pose, *render(room.prims, room.env, K, pose, H, W)))
+    poses = np.stack([o[0] for o in out]).astype(np.float32)
+    images = np.stack([o[1] for o in out])
+    if kind == "frames":
+        return Sample(images, K.astype(np.float32), poses, np.stack([o[2] for o in out]), np.stack([o[3] for o in out]))
+    return Sample(images, K.astype(np.float32), poses)

@@ -1,0 +1,304 @@
+"""The outdoor worlds `cs` (city street) and `k` (rural road): an endless road with its surroundings.
+
+Objects are generated per 12 m cell of road from (seed, cell index), so any stretch can be rendered without
+building the ones before it; cars, pedestrians and cyclists move along the road at constant speed.
+"""
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bss.data.classes import CLASSES, VOID
+from bss.data.synthetic.materials import FACADE, GLASS, LEAVES, NOISE, ROAD, STRIPES, TILES, TWO_TONE
+from bss.data.synthetic.scene import CLOTHES, SKIN, Environment, Light, Primitives, class_id, look_pose
+
+
+@dataclass(frozen=True)
+class RoadLayout:
+    """A road along +y whose centre line is x = amp * sin(2 pi y / wavelength + phase)."""
+
+    amp: float
+    wavelength: float
+    phase: float
+    regions: tuple  # ((lat_lo, lat_hi, prim id), ...) signed lateral offsets, first match wins
+    outside: int  # prim id beyond every region
+    markings: tuple  # ((lateral offset, dashed), ...)
+
+    def centre(self, y):
+        return self.amp * np.sin(2 * np.pi * y / self.wavelength + self.phase)
+
+    def heading(self, y):
+        """Angle of the road direction from +y towards +x."""
+        return np.arctan(self.amp * 2 * np.pi / self.wavelength * np.cos(2 * np.pi * y / self.wavelength + self.phase))
+
+    def place(self, along, lat):
+        """World (x, y) and box yaw of a point `lat` metres right of the centre line at `along`."""
+        psi = self.heading(along)
+        return self.centre(along) + lat * np.cos(psi), along - lat * np.sin(psi), -psi
+
+    def road_coords(self, p):
+        """(along, signed lateral offset) of world points (n, 2 or 3); exact enough for gentle curves."""
+        along = p[:, 1]
+        return along, (p[:, 0] - self.centre(along)) * np.cos(self.heading(along))
+
+    def region_ids(self, p):
+        _, lat = self.road_coords(p)
+        ids = np.full(len(p), self.outside, np.int64)
+        for lo, hi, pid in reversed(self.regions):
+            ids[(lat >= lo) & (lat < hi)] = pid
+        return ids
+
+
+CELL = 12.0  # metres of road per procedurally generated cell
+
+_OUTDOOR_STYLE = {
+    # cs: dense city blocks, wide 4-lane street, busy with parked and moving cars, pedestrians, cyclists
+    "cs": dict(road_half=7.5, sidewalk=4.5, amp=(0.0, 6.0), wavelength=(500.0, 900.0), cam_height=1.6,
+               hfov=75.0, lane=1.75, building_p=0.95, building_h=(9, 26), building_lat=12.0,
+               building_cols=((0.75, 0.68, 0.55), (0.6, 0.6, 0.62), (0.7, 0.45, 0.38), (0.82, 0.78, 0.7),
+                              (0.5, 0.52, 0.58)),
+               window_col=(0.25, 0.32, 0.45), tree_p=0.35, trees_far=0, hedge_p=0.0, fence_p=0.2,
+               pole_p=0.55, sign_p=0.45, parked=0.45, peds=2.5, cyclist_p=0.3,
+               moving=((-1.75, -8.0, 0.5), (-4.9, -6.0, 0.45), (4.9, 6.5, 0.4)), bin_p=0.3,
+               road_col=(0.33, 0.33, 0.35), mark_col=(0.92, 0.92, 0.88), side_col=(0.68, 0.62, 0.58),
+               side_grout=(0.45, 0.42, 0.4), grass_col=((0.22, 0.4, 0.16), (0.1, 0.22, 0.08)),
+               leaf_col=((0.2, 0.42, 0.15), (0.06, 0.18, 0.05)),
+               light=Light((0.4, -0.5, 0.75), 0.45, (1.0, 0.98, 0.92)),
+               sky=dict(top=(0.33, 0.52, 0.85), horizon=(0.75, 0.82, 0.92), clouds=0.6)),
+    # k: rural two-lane road with curves, fields, many trees and hedges, few houses, few pedestrians
+    "k": dict(road_half=3.5, sidewalk=1.8, amp=(10.0, 25.0), wavelength=(250.0, 500.0), cam_height=1.65,
+              hfov=80.0, lane=1.75, building_p=0.18, building_h=(4, 9), building_lat=16.0,
+              building_cols=((0.9, 0.88, 0.82), (0.72, 0.36, 0.28), (0.85, 0.75, 0.55), (0.6, 0.62, 0.55)),
+              window_col=(0.3, 0.3, 0.35), tree_p=0.9, trees_far=3, hedge_p=0.35, fence_p=0.45,
+              pole_p=0.35, sign_p=0.35, parked=0.15, peds=0.15, cyclist_p=0.08,
+              moving=((-1.75, -12.0, 0.25),), bin_p=0.0,
+              road_col=(0.42, 0.41, 0.4), mark_col=(0.95, 0.95, 0.9), side_col=(0.6, 0.6, 0.6),
+              side_grout=(0.4, 0.4, 0.4), grass_col=((0.45, 0.55, 0.22), (0.28, 0.35, 0.12)),
+              leaf_col=((0.35, 0.52, 0.18), (0.14, 0.26, 0.06)),
+              light=Light((-0.6, 0.3, 0.45), 0.38, (1.05, 0.95, 0.8)),
+              sky=dict(top=(0.45, 0.6, 0.82), horizon=(0.86, 0.86, 0.82), clouds=0.9)),
+}
+
+_CAR_COLS = ((0.75, 0.1, 0.1), (0.1, 0.2, 0.6), (0.9, 0.9, 0.9), (0.1, 0.1, 0.1), (0.5, 0.5, 0.55),
+             (0.1, 0.45, 0.2), (0.85, 0.7, 0.1))
+_SIGN_COLS = ((0.95, 0.8, 0.1), (0.1, 0.3, 0.8), (0.85, 0.1, 0.1), (0.95, 0.95, 0.95))
+
+
+@dataclass
+class _CellDraft:
+    """One road cell while it is generated: its random stream, where it starts, what it holds so far."""
+
+    rng: np.random.Generator
+    y0: float  # metres along the road where the cell starts
+    prims: Primitives = field(default_factory=Primitives)
+    moving: list = field(default_factory=list)  # (kind, along at t = 0, lateral offset, speed m/s, seed)
+
+
+class OutdoorWorld:
+    """An endless road with objects generated per 12 m cell from (seed, cell): any stretch can be rendered."""
+
+    def __init__(self, world: str, seed: int):
+        self.world, self.seed = world, seed
+        st = self.style = _OUTDOOR_STYLE[world]
+        rng = np.random.default_rng([seed, 99])
+        self.c = {n: class_id(world, n) for n in CLASSES[world]}
+        base = Primitives()
+        rh, sw = st["road_half"], st["sidewalk"]
+        base.plane(self.c["road"], ROAD, st["road_col"], col2=st["mark_col"], seed=seed)  # id 0
+        base.plane(self.c["sidewalk"], TILES, st["side_col"], col2=st["side_grout"], param=0.6, seed=seed + 1)
+        base.plane(self.c["vegetation"], LEAVES, st["grass_col"][0], col2=st["grass_col"][1], param=1.2,
+                   seed=seed + 2)
+        if world == "cs":
+            regions = ((-rh, rh, 0), (-rh - sw - 50, -rh, 1), (rh, rh + sw + 50, 1))
+            markings = ((0.0, False), (-3.3, True), (3.3, True), (-rh + 0.3, False), (rh - 0.3, False))
+        else:  # a footpath on the right only; fields beyond
+            regions = ((-rh, rh, 0), (rh + 0.6, rh + 0.6 + sw, 1))
+            markings = ((0.0, True), (-rh + 0.25, False), (rh - 0.25, False))
+        self.road = RoadLayout(float(rng.uniform(*st["amp"])), float(rng.uniform(*st["wavelength"])),
+                               float(rng.uniform(0, 2 * np.pi)), regions, 2, markings)
+        self.base = base
+        self.env = Environment(st["light"], sky=dict(st["sky"], cls=self.c["sky"]), road=self.road)
+        self._cells = {}
+        self.vmax = max([abs(m[1]) for m in st["moving"]] + [6.0])
+
+    # -- cells: static objects as Primitives rows; moving objects as (kind, along0, lat, speed, seed)
+    def cell(self, j: int):
+        if j not in self._cells:
+            self._cells[j] = self._make_cell(j)
+        return self._cells[j]
+
+    def _make_cell(self, j):
+        """Rows of cell j's static objects and its movers, drawn side by side in a fixed order."""
+        cell = _CellDraft(np.random.default_rng([self.seed, j & 0xFFFFFFFF, 7]), j * CELL)
+        for side in (-1, 1):
+            for add in (self._building, self._fence, self._trees, self._hedge, self._pole, self._parked_car,
+                        self._bin, self._pedestrians, self._cyclist):
+                add(cell, side)
+        rng = cell.rng
+        for lat, speed, prob in self.style["moving"]:
+            if rng.random() < prob:
+                cell.moving.append(("car", cell.y0 + rng.uniform(0, CELL), lat, speed, rng.integers(1 << 30)))
+        return cell.prims.rows, cell.moving
+
+    def _building(self, cell: _CellDraft, side: int):
+        st, rng, y0 = self.style, cell.rng, cell.y0
+        if rng.random() < st["building_p"]:
+            length = rng.uniform(0.7, 1.0) * CELL if self.world == "cs" else rng.uniform(7, 12)
+            depth = rng.uniform(8, 14)
+            h = rng.uniform(*st["building_h"])
+            lat = side * (st["building_lat"] + rng.uniform(0, 0.5 if self.world == "cs" else 12) + depth / 2)
+            along = y0 + CELL / 2 + rng.uniform(-0.5, 0.5) * (CELL - length)
+            x, y, yaw = self.road.place(along, lat)
+            col = np.asarray(st["building_cols"][rng.integers(len(st["building_cols"]))]) * rng.uniform(0.85, 1.1)
+            cell.prims.box((x, y, h / 2), (depth / 2, length / 2, h / 2), self.c["building"], FACADE, col,
+                           yaw=yaw, col2=st["window_col"], param=rng.uniform(2.4, 3.4), seed=rng.integers(1 << 30))
+
+    def _fence(self, cell: _CellDraft, side: int):
+        st, rng = self.style, cell.rng
+        if rng.random() < st["fence_p"]:
+            lat = side * (st["building_lat"] - 0.4 if self.world == "cs" else st["road_half"] + st["sidewalk"] + 1.5)
+            x, y, yaw = self.road.place(cell.y0 + CELL / 2, lat)
+            h = rng.uniform(0.9, 1.4)
+            cell.prims.box((x, y, h / 2), (0.04, CELL / 2 * 0.95, h / 2), self.c["fence"], STRIPES,
+                           (0.55, 0.4, 0.25), yaw=yaw, col2=(0.3, 0.2, 0.12), param=0.3, seed=rng.integers(1 << 30))
+
+    def _trees(self, cell: _CellDraft, side: int):
+        """A street or roadside tree with probability tree_p, and up to trees_far more out in the fields."""
+        st, rng, p = self.style, cell.rng, cell.prims
+        rh, sw = st["road_half"], st["sidewalk"]
+        ntrees = int(rng.random() < st["tree_p"]) + (rng.integers(0, st["trees_far"] + 1) if st["trees_far"] else 0)
+        for k in range(ntrees):
+            near = rh + sw - 1.0 if self.world == "cs" else rh + sw + 2.5  # street trees / roadside trees
+            lat = side * (near if k == 0 else rng.uniform(rh + sw + 4, 35))
+            x, y, _ = self.road.place(cell.y0 + rng.uniform(0, CELL), lat)
+            trunk = rng.uniform(2.0, 3.5)
+            r = rng.uniform(1.4, 2.4) if self.world == "cs" else rng.uniform(1.8, 3.2)
+            leaf = st["leaf_col"]
+            p.cyl((x, y, 0), 0.18, trunk + r * 0.5, self.c["vegetation"], NOISE, (0.35, 0.25, 0.15), param=4.0,
+                  seed=rng.integers(1 << 30))
+            p.sphere((x, y, trunk + r * 0.8), r, self.c["vegetation"], LEAVES, leaf[0], col2=leaf[1], param=2.0,
+                     seed=rng.integers(1 << 30))
+
+    def _hedge(self, cell: _CellDraft, side: int):
+        st, rng = self.style, cell.rng
+        if rng.random() < st["hedge_p"]:
+            lat = side * (st["road_half"] + st["sidewalk"] + rng.uniform(0.5, 2.5))
+            x, y, yaw = self.road.place(cell.y0 + CELL / 2, lat)
+            h = rng.uniform(0.8, 1.8)
+            cell.prims.box((x, y, h / 2), (0.6, CELL * rng.uniform(0.25, 0.48), h / 2), self.c["vegetation"], LEAVES,
+                           st["leaf_col"][0], yaw=yaw, col2=st["leaf_col"][1], param=2.5, seed=rng.integers(1 << 30))
+
+    def _pole(self, cell: _CellDraft, side: int):
+        """A pole at the kerb, carrying a sign with probability sign_p overall."""
+        st, rng, p = self.style, cell.rng, cell.prims
+        if rng.random() < st["pole_p"]:
+            lat = side * (st["road_half"] + 0.5)
+            along = cell.y0 + rng.uniform(0, CELL)
+            x, y, yaw = self.road.place(along, lat)
+            h = rng.uniform(5, 8)
+            p.cyl((x, y, 0), 0.12, h, self.c["pole"], NOISE, (0.35, 0.36, 0.38), param=3.0, seed=rng.integers(1 << 30))
+            if rng.random() < st["sign_p"] / st["pole_p"]:
+                sx, sy, _ = self.road.place(along, lat - side * 0.35)
+                col = _SIGN_COLS[rng.integers(len(_SIGN_COLS))]
+                p.box((sx, sy, rng.uniform(2.4, 3.4)), (0.35, 0.04, 0.35), self.c["sign"], NOISE, col, yaw=yaw,
+                      param=2.0, seed=rng.integers(1 << 30))
+
+    def _parked_car(self, cell: _CellDraft, side: int):
+        st, rng = self.style, cell.rng
+        if rng.random() < st["parked"]:
+            lat = side * (st["road_half"] - 0.95 if self.world == "cs" else st["road_half"] + 1.2)
+            self._car(cell.prims, self._car_look(rng), cell.y0 + rng.uniform(0, CELL), lat)
+
+    def _bin(self, cell: _CellDraft, side: int):
+        st, rng = self.style, cell.rng
+        if rng.random() < st["bin_p"]:
+            x, y, _ = self.road.place(cell.y0 + rng.uniform(0, CELL), side * (st["road_half"] + st["sidewalk"] - 0.5))
+            cell.prims.cyl((x, y, 0), 0.3, 0.9, VOID, NOISE, (0.2, 0.35, 0.25), param=3.0, seed=rng.integers(1 << 30))
+
+    def _pedestrians(self, cell: _CellDraft, side: int):
+        """A Poisson number of pedestrians, two in three of them walking along the road."""
+        st, rng = self.style, cell.rng
+        rh, sw = st["road_half"], st["sidewalk"]
+        for _ in range(rng.poisson(st["peds"])):
+            if self.world == "cs":  # sidewalks on both sides, clear of the cycle path
+                lat = side * (rh + rng.uniform(1.5, sw - 0.4))
+            else:  # the footpath on the right, or the left verge
+                lat = rh + 0.6 + rng.uniform(0.3, sw - 0.3) if side > 0 else -(rh + 0.5)
+            speed = rng.choice((-1, 1)) * rng.uniform(1.0, 1.6) if rng.random() < 0.65 else 0.0
+            cell.moving.append(("ped", cell.y0 + rng.uniform(0, CELL), lat, speed, rng.integers(1 << 30)))
+
+    def _cyclist(self, cell: _CellDraft, side: int):
+        st, rng = self.style, cell.rng
+        if rng.random() < st["cyclist_p"]:
+            rh = st["road_half"]
+            lat = side * (rh + 1.0 if self.world == "cs" else rh - 0.6)  # cs: a cycle path on the sidewalk
+            cell.moving.append(("cyclist", cell.y0 + rng.uniform(0, CELL), lat, side * rng.uniform(3.5, 6.0),
+                                rng.integers(1 << 30)))
+
+    @staticmethod
+    def _car_look(rng):
+        col = np.asarray(_CAR_COLS[rng.integers(len(_CAR_COLS))]) * rng.uniform(0.85, 1.1)
+        return col, rng.uniform(1.9, 2.4), int(rng.integers(1 << 30))
+
+    def _car(self, p, look, along, lat):
+        x, y, yaw = self.road.place(along, lat)
+        col, length, s = look
+        car = self.c["car"]
+        p.box((x, y, 0.58), (0.9, length, 0.5), car, TWO_TONE, col, col2=(0.06, 0.06, 0.06), yaw=yaw, param=-0.18,
+              seed=s)
+        cx, cy, _ = self.road.place(along - 0.25, lat)
+        p.box((cx, cy, 1.3), (0.8, length * 0.55, 0.26), car, GLASS, (0.12, 0.15, 0.2), yaw=yaw, param=1.0,
+              seed=s + 1)
+
+    @functools.lru_cache(maxsize=4096)
+    def _appearance(self, kind, s):
+        """Appearance of a moving object, drawn once from its seed (frames only move it)."""
+        rng = np.random.default_rng([s, 3])
+        if kind == "car":
+            return self._car_look(rng)
+        return (np.asarray(CLOTHES[rng.integers(len(CLOTHES))]), rng.uniform(1.5, 1.85), SKIN[rng.integers(3)])
+
+    def _moving(self, p, kind, along, lat, s):
+        look = self._appearance(kind, s)
+        if kind == "car":
+            return self._car(p, look, along, lat)
+        x, y, yaw = self.road.place(along, lat)
+        cloth, h, skin = look
+        c = self.c
+        if kind == "ped":
+            p.cyl((x, y, 0), 0.22, h * 0.86, c["pedestrian"], TWO_TONE, cloth, col2=cloth[::-1] * 0.5,
+                  param=h * 0.07, seed=s)
+            p.sphere((x, y, h * 0.92), 0.12, c["pedestrian"], NOISE, skin, param=4.0, seed=s)
+        else:
+            p.box((x, y, 0.45), (0.05, 0.85, 0.35), c["cyclist"], STRIPES, (0.15, 0.15, 0.15), yaw=yaw,
+                  col2=(0.6, 0.6, 0.6), param=0.2, seed=s)
+            p.cyl((x, y, 0.85), 0.22, 0.75, c["cyclist"], NOISE, cloth, param=4.0, seed=s)
+            p.sphere((x, y, 1.75), 0.14, c["cyclist"], NOISE, (0.9, 0.9, 0.2), param=4.0, seed=s)
+
+    def scene(self, along: float, t: float, span: float = 0.0) -> dict:
+        """Primitives for cameras in [along, along + span] (metres) at time `t` (seconds).
+
+        The static objects depend only on that range (never on t), so the frames of one snippet share them.
+        """
+        lo, hi = along - 25.0, along + span + 110.0
+        margin = self.vmax * abs(t)  # a mover seen now may have started in a farther cell
+        p = Primitives()
+        p.rows = list(self.base.rows)
+        for j in range(int(math.floor((lo - margin) / CELL)), int(math.floor((hi + margin) / CELL)) + 1):
+            rows, moving = self.cell(j)
+            if lo <= (j + 1) * CELL and j * CELL <= hi:
+                p.rows.extend(rows)
+            for kind, a0, lat, speed, s in moving:
+                a = a0 + speed * t
+                if lo < a < hi:
+                    self._moving(p, kind, a, lat, s)
+        return p.arrays()
+
+    def camera(self, along: float, lat: float, pitch=0.0, roll=0.0, dyaw=0.0) -> np.ndarray:
+        """Camera-to-world pose (4, 4) of a car camera driving along the road."""
+        x, y, _ = self.road.place(along, lat)
+        psi = float(self.road.heading(along)) + dyaw
+        return look_pose(np.array([x, y, self.style["cam_height"]]), psi, pitch, roll)
