@@ -14,8 +14,10 @@ import tempfile
 from pathlib import Path
 from typing import Any, Callable
 
-# A write fails with one of these when the file system (or the user's quota) has no room left.
+# A write fails with one of these when the file system (or the user's quota) has no room left ...
 DISK_FULL_ERRNOS = (errno.ENOSPC, errno.EDQUOT)
+# ... and with one of these when the file cannot grow (ulimit -f), the disk fails or is read-only.
+WRITE_FAILED_ERRNOS = DISK_FULL_ERRNOS + (errno.EFBIG, errno.EIO, errno.EROFS)
 
 
 def _current_umask() -> int:
@@ -28,22 +30,38 @@ def _current_umask() -> int:
 _FILE_MODE = 0o666 & ~_current_umask()
 
 
-class DiskFullError(OSError):
+class WriteError(OSError):
+    """Writing a file failed in the operating system (EFBIG, EIO, EROFS); the message names the file and says
+    that the previous version is kept."""
+
+    def __init__(self, path: str | os.PathLike, code: int):
+        super().__init__(self._message(str(path), code))
+        self.errno, self.path = code, str(path)
+
+    @staticmethod
+    def _message(path: str, code: int) -> str:
+        return f"{path}: cannot be written ({os.strerror(code)}); the previous version (if any) is kept"
+
+    def __reduce__(self):  # pickled across multiprocessing workers: rebuild from the constructor's arguments
+        return type(self), (self.path, self.errno)
+
+
+class DiskFullError(WriteError):
     """A write ran out of disk space (ENOSPC) or quota (EDQUOT); the message names the file, the old one is kept."""
 
-    def __init__(self, path: str | os.PathLike, cause: OSError):
-        super().__init__(f"{path}: the disk is full ({cause.strerror or cause}) while writing it; the previous "
-                         f"version (if any) is kept; free some space and rerun")
-        self.errno = cause.errno
+    @staticmethod
+    def _message(path: str, code: int) -> str:
+        return (f"{path}: the disk is full ({os.strerror(code)}) while writing it; the previous version (if any) "
+                "is kept; free some space and rerun")
 
 
-def disk_full_cause(exc: BaseException) -> OSError | None:
-    """The ENOSPC/EDQUOT OSError behind `exc`, if any: libraries (torch, h5py) often re-raise it as another type,
-    keeping the OSError as the cause or context."""
+def failed_write_cause(exc: BaseException) -> OSError | None:
+    """The OSError with a WRITE_FAILED_ERRNOS errno behind `exc`, if any: libraries (torch, h5py) often re-raise
+    it as another type, keeping the OSError as the cause or context."""
     seen = set()
     while exc is not None and id(exc) not in seen:
         seen.add(id(exc))
-        if isinstance(exc, OSError) and exc.errno in DISK_FULL_ERRNOS:
+        if isinstance(exc, OSError) and exc.errno in WRITE_FAILED_ERRNOS:
             return exc
         exc = exc.__cause__ or exc.__context__
     return None
@@ -67,7 +85,7 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Path], None]) -> Path
     """Create `path` by calling write(tmp) on a unique temporary file beside it, fsync, then rename; returns path.
 
     On failure the temporary file is removed and the old `path` is untouched; running out of disk space raises
-    DiskFullError naming `path`, whatever type the writer raised it as.
+    DiskFullError naming `path` (other failed writes WriteError), whatever type the writer raised it as.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -82,10 +100,11 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Path], None]) -> Path
         os.replace(tmp, path)
     except BaseException as exc:
         tmp.unlink(missing_ok=True)
-        cause = disk_full_cause(exc)
-        if cause is not None:
-            raise DiskFullError(path, cause) from exc
-        raise
+        cause = failed_write_cause(exc)
+        if cause is None or isinstance(exc, WriteError):
+            raise
+        error = DiskFullError if cause.errno in DISK_FULL_ERRNOS else WriteError
+        raise error(path, cause.errno) from exc
     _fsync_dir(path.parent)
     return path
 

@@ -1,7 +1,10 @@
 """bss.train.loop on a toy regression: seeded data order, loss falls, exact resume (also after SIGKILL),
-NaN guard, dvclive logs."""
+NaN guard, dvclive logs; a resume state that is unreadable, from other code, or cut short by a full disk."""
 import csv
+import errno
+import importlib
 import os
+import pickle
 import platform
 import signal
 import subprocess
@@ -14,7 +17,8 @@ import torch
 from torch import nn
 from torch.utils.data import Dataset
 
-from bss.train.loop import NonFiniteLossError, StepSampler, set_cpu_allocator, train
+from bss.io import DiskFullError
+from bss.train.loop import NonFiniteLossError, StepSampler, code_fingerprint, set_cpu_allocator, train
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -151,6 +155,86 @@ def test_state_saved_with_other_settings_is_not_resumed(tmp_path):
     run(tmp_path, fingerprint="a")
     _, result = run(tmp_path, fingerprint="b")
     assert result.resumed_from == 0
+
+
+class Malicious:
+    """A pickle that would run a command when loaded without weights_only."""
+
+    def __reduce__(self):
+        return (os.system, ("echo pwned",))
+
+
+@pytest.mark.filterwarnings("ignore:Detected pickle protocol")  # the malicious file is a plain pickle
+@pytest.mark.parametrize("damage", ["truncated", "malicious", "other models"])
+def test_an_unusable_resume_state_is_set_aside_and_training_restarts(tmp_path, capsys, damage):
+    whole, _ = run(tmp_path / "whole")
+    state = tmp_path / "cut/state/last.pt"
+    state.parent.mkdir(parents=True)
+    if damage == "truncated":
+        good = (tmp_path / "whole/state/last.pt").read_bytes()
+        state.write_bytes(good[: len(good) // 2])
+    elif damage == "malicious":
+        state.write_bytes(pickle.dumps(Malicious()))
+    else:  # a readable state of this run's settings whose weights fit another model
+        saved = torch.load(tmp_path / "whole/state/last.pt", weights_only=True)
+        saved["models"]["net"] = nn.Linear(4, 2).state_dict()
+        torch.save(saved, state)
+    damaged = state.read_bytes()
+    model, result = run(tmp_path / "cut")
+    assert result.resumed_from == 0 and same_weights(model, whole)
+    assert f"{state}: " in capsys.readouterr().err
+    assert (state.parent / "last.pt.unreadable").read_bytes() == damaged
+    assert torch.load(state, weights_only=True)["step"] == 12
+
+
+LOSS_MODULE = """
+def loss(nets, batch):
+    error = nets["net"](batch["x"]).squeeze(1) - batch["y"]
+    mse = (error ** 2).mean() * {scale}
+    return mse, {{"mse": mse}}
+"""
+
+
+def test_a_state_saved_before_the_loss_code_changed_is_not_resumed(tmp_path, monkeypatch, capsys):
+    source = tmp_path / "code" / "fault_loss.py"
+    source.parent.mkdir()
+    source.write_text(LOSS_MODULE.format(scale=1.0))
+    monkeypatch.syspath_prepend(str(source.parent))
+    module = importlib.import_module("fault_loss")
+    run(tmp_path, loss=module.loss, steps=8)
+    _, same = run(tmp_path, loss=module.loss, steps=8)
+    assert same.resumed_from == 8  # unchanged code: resumed (here: already finished)
+
+    source.write_text(LOSS_MODULE.format(scale=2.0))  # the loss changed between the killed run and its rerun
+    module = importlib.reload(module)
+    _, changed = run(tmp_path, loss=module.loss, steps=8)
+    assert changed.resumed_from == 0
+    assert f"saved by a run of other code ({source} changed since)" in capsys.readouterr().err
+
+
+def test_the_code_fingerprint_covers_every_bss_source_file():
+    code = code_fingerprint(toy_loss)
+    assert {"bss/losses.py", "bss/train/loop.py", "bss/data/snippets.py", "tests/test_loop.py"} <= set(code)
+    assert code["bss/losses.py"] == __import__("hashlib").sha256((ROOT / "bss/losses.py").read_bytes()).hexdigest()
+
+
+def test_a_full_disk_at_a_checkpoint_names_it_and_keeps_the_last_good_one(tmp_path, monkeypatch):
+    real_save, saves = torch.save, []
+
+    def save_until_the_disk_fills(obj, f, *args, **kwargs):
+        saves.append(obj["step"])
+        if len(saves) == 2:  # the checkpoint of step 8
+            f.write(b"PK\x03\x04 half an archive")
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real_save(obj, f, *args, **kwargs)
+
+    monkeypatch.setattr(torch, "save", save_until_the_disk_fills)
+    state = tmp_path / "state/last.pt"
+    with pytest.raises(DiskFullError, match=rf"{state}: the disk is full"):
+        run(tmp_path)
+    monkeypatch.undo()
+    assert saves == [4, 8] and torch.load(state, weights_only=True)["step"] == 4
+    assert [p.name for p in state.parent.iterdir()] == ["last.pt"]  # the half-written temporary file is gone
 
 
 def slow_loss(nets, batch):

@@ -61,8 +61,28 @@ def _crop_rows(height: int, keep_top: float) -> int:
     return int(round(height * keep_top))
 
 
+@functools.lru_cache(maxsize=None)
+def reference_size(root: str) -> tuple[Path, tuple[int, int]]:
+    """(first leftImg8bit image, its (H, W)): the size every image of the dataset must have.
+
+    The camera files hold intrinsics for the released size (2048x1024), so an image at another size beside the
+    others (a half-size copy) would be given intrinsics off by its scale, silently mixing fx within one split.
+    Cached per process: each prepare worker reads the one image once.
+    """
+    for split in ("train", "val"):
+        first = next(iter(sorted((Path(root) / "leftImg8bit" / split).glob("*/*_leftImg8bit.png"))), None)
+        if first is not None:
+            return first, read_rgb(first).shape[:2]
+    raise DatasetError(f"{Path(root) / 'leftImg8bit'}: no train/<city>/*_leftImg8bit.png or val/... images")
+
+
 def _frame(path: Path, K: np.ndarray, keep_top: float, height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
     image = read_rgb(path)
+    first, size = reference_size(str(path.parents[3]))  # <root>/leftImg8bit[_sequence]/<split>/<city>/<file>
+    if image.shape[:2] != size:
+        raise DatasetError(f"{path}: image is {image.shape[1]}x{image.shape[0]}, expected {size[1]}x{size[0]} like "
+                           f"{first} (its camera file's intrinsics are for that size; resize every image and "
+                           "scale the camera files, or none)")
     return resize_frame(image[: _crop_rows(image.shape[0], keep_top)], K, height, width)
 
 

@@ -10,17 +10,26 @@ Layout of a prepared folder::
         depth       (N, T, Hd, Wd) float32 metres  0 = no measurement, padded; depth_size (N, 2) its true size
         labels      (N, T, H, W) uint8             class index, 255 void
 
-Writing is resumable (finished shards in ``<out_dir>.partial/`` are reused when their items match) and atomic
-(``out_dir`` appears only when complete), and byte-deterministic: no HDF5 timestamps, fixed chunks, gzip.
+Writing is resumable (finished shards in ``<out_dir>.partial/`` are reused when their items match and every
+item reads back whole) and atomic (``out_dir`` appears only when complete; each shard is written under a name
+unique to its writer and renamed when verified), and byte-deterministic: no HDF5 timestamps, fixed chunks,
+gzip. A killed `prepare` takes its worker processes with it (Linux), and a full disk stops it at the first
+failed write with DiskFullError naming the shard; the old ``out_dir`` stays as it was. A shard that cannot be
+read later raises PreparedDataError naming it.
 """
 from __future__ import annotations
 
+import contextlib
+import ctypes
+import ctypes.util
 import hashlib
 import json
 import math
 import multiprocessing as mp
 import os
 import shutil
+import signal
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
@@ -32,7 +41,7 @@ import torch
 from torch.utils.data import Dataset
 from tqdm import tqdm
 
-from bss.io import write_text_atomic
+from bss.io import atomic_write, read_json, write_text_atomic
 
 FORMAT_VERSION = 1
 KINDS = ("frames", "snippets", "sequence")
@@ -66,6 +75,33 @@ class SplitSource:
     kind: str
     items: Sequence
     load: Callable
+
+
+class PreparedDataError(ValueError):
+    """A prepared folder whose files cannot be read (truncated or damaged); the message names the file and the
+    stage that rewrites it."""
+
+
+def _damaged(path: Path, dataset: str, exc: BaseException) -> PreparedDataError:
+    return PreparedDataError(f"{path}: damaged prepared data ({type(exc).__name__}: {exc}); rerun "
+                             f"prepare_{dataset} (dvc repro -f prepare_{dataset}) to write it again")
+
+
+# prctl(2) option: the signal the kernel sends this process when its parent dies (Linux only).
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent(parent: int) -> None:
+    """Pool initializer: a worker dies with the prepare process that started it.
+
+    Without it, a SIGKILLed prepare leaves its workers rendering on and renaming shards into the .partial folder
+    that the rerun is using. The pid check closes the window in which the parent died before prctl ran.
+    """
+    libc_name = ctypes.util.find_library("c") if sys.platform.startswith("linux") else None
+    if libc_name is not None:
+        ctypes.CDLL(libc_name, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+    if os.getppid() != parent:
+        os._exit(1)
 
 
 def _check_sample(s: Sample, height: int, width: int, where: str) -> int:
@@ -102,10 +138,25 @@ def _create(f, name, data_shape, dtype, maxshape):
 
 
 def _write_shard(job) -> tuple[str, int]:
-    """Worker: render/load every item of one shard into `<tmp>.h5.tmp`, then rename (atomic per shard)."""
+    """Worker: render/load every item of one shard into a temporary file unique to this writer, read it back
+    whole (verify_shard), then rename it to the shard's name (bss.io.atomic_write)."""
     path, split, kind, items, load, height, width, key = job
-    tmp = path + ".tmp"
-    with h5py.File(tmp, "w", libver="earliest", track_order=False) as f:
+
+    def write(tmp: Path) -> None:
+        _fill_shard(tmp, split, items, load, height, width, key)
+        verify_shard(tmp, key, len(items))
+
+    atomic_write(path, write)
+    return path, len(items)
+
+
+def _fill_shard(path: Path, split, items, load, height, width, key) -> None:
+    """Write the HDF5 datasets of one shard to `path`.
+
+    No chunk cache (rdcc_nbytes=0): each item's chunks reach the file as it is written, so a failed write (full
+    disk) raises at that item instead of at close, after rendering every other item into an incomplete file.
+    """
+    with h5py.File(path, "w", libver="earliest", track_order=False, rdcc_nbytes=0) as f:
         fields = None
         n = len(items)
         for i, ref in enumerate(items):
@@ -144,13 +195,23 @@ def _write_shard(job) -> tuple[str, int]:
         f.attrs["key"] = key
         f.attrs["frames"] = frames
         f.attrs["fields"] = json.dumps(dict(zip(FIELDS, fields)))
-    os.replace(tmp, path)
-    return path, n
 
 
 def _shard_meta(path) -> tuple[str, int, dict]:
     with h5py.File(path, "r") as f:
         return str(f.attrs["key"]), int(f.attrs["frames"]), json.loads(f.attrs["fields"])
+
+
+def verify_shard(path, key: str, count: int) -> None:
+    """Raise unless the shard at `path` was written for `key` and every item of every dataset decodes."""
+    with h5py.File(path, "r") as f:
+        if str(f.attrs["key"]) != key:
+            raise ValueError(f"{path}: written for other items (key {f.attrs['key']!r})")
+        for name, data in f.items():
+            if data.shape[0] != count:
+                raise ValueError(f"{path}: dataset {name!r} has {data.shape[0]} items, expected {count}")
+            for i in range(count):  # one chunk (item) at a time: decompression catches damaged bytes
+                data[i]
 
 
 def write_prepared(out_dir, *, dataset: str, source: str, classes: Sequence[str], height: int, width: int,
@@ -183,17 +244,17 @@ def write_prepared(out_dir, *, dataset: str, source: str, classes: Sequence[str]
             path = partial / name
             if path.exists():
                 try:
-                    if _shard_meta(path)[0] == key:
-                        continue  # finished by an earlier, interrupted run
-                except (OSError, KeyError):
-                    pass
+                    verify_shard(path, key, len(chunk))
+                    continue  # finished by an earlier, interrupted run, and it reads back whole
+                except (OSError, KeyError, ValueError):
+                    pass  # other items, or cut short: render it again
                 path.unlink()
             jobs.append((str(path), split, src.kind, chunk, src.load, height, width, key))
     total = sum(len(j[3]) for j in jobs)
     bar = tqdm(total=total, desc=f"prepare {dataset}", unit="item", disable=not progress)
     if workers > 1 and len(jobs) > 1:
         ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-        with ctx.Pool(min(workers, len(jobs))) as pool:
+        with ctx.Pool(min(workers, len(jobs)), initializer=_die_with_parent, initargs=(os.getpid(),)) as pool:
             for _, n in pool.imap_unordered(_write_shard, jobs):
                 bar.update(n)
     else:
@@ -228,7 +289,10 @@ def read_manifest(directory) -> dict:
     path = Path(directory) / MANIFEST
     if not path.is_file():
         raise FileNotFoundError(f"{path}: not a prepared dataset (run stages/prepare.py for it first)")
-    manifest = json.loads(path.read_text())
+    manifest = read_json(path, "prepared-data manifest")
+    if not isinstance(manifest, dict):
+        raise PreparedDataError(f"{path}: not a prepared-data manifest (expected a JSON object); prepare the "
+                                "dataset again")
     if manifest.get("format_version") != FORMAT_VERSION:
         raise ValueError(f"{path}: format_version {manifest.get('format_version')}, expected {FORMAT_VERSION}; "
                          "prepare the dataset again")
@@ -248,10 +312,11 @@ class PreparedSplit:
         self.shards = info["shards"]
         sizes, full = [], bool(self.fields["depth"])
         for name in self.shards:
-            with h5py.File(self.dir / name, "r") as f:
-                sizes.append(f["images"].shape[0])
-                if self.fields["depth"]:
-                    full = full and bool((f["depth_size"][:] == self.manifest["resolution"]).all())
+            with self._reading(name):
+                with h5py.File(self.dir / name, "r") as f:
+                    sizes.append(f["images"].shape[0])
+                    if self.fields["depth"]:
+                        full = full and bool((f["depth_size"][:] == self.manifest["resolution"]).all())
         self.depth_at_image_size = full  # every item's depth matches its images (so it can be batched)
         self.offsets = np.cumsum([0] + sizes)
         self._files = {}
@@ -259,6 +324,14 @@ class PreparedSplit:
 
     def __len__(self) -> int:
         return int(self.offsets[-1])
+
+    @contextlib.contextmanager
+    def _reading(self, shard: str):
+        """h5py's errors for a truncated or damaged shard (OSError, KeyError, ...) become PreparedDataError."""
+        try:
+            yield
+        except (OSError, KeyError, ValueError, RuntimeError) as exc:
+            raise _damaged(self.dir / shard, self.manifest.get("dataset", "<dataset>"), exc) from exc
 
     def _file(self, k):
         if self._pid != os.getpid():  # HDF5 handles must not cross a fork (DataLoader workers)
@@ -271,14 +344,16 @@ class PreparedSplit:
         if not 0 <= i < len(self):
             raise IndexError(f"{self.split}: index {i} out of range [0, {len(self)})")
         k = int(np.searchsorted(self.offsets, i, side="right") - 1)
-        f, j = self._file(k), i - int(self.offsets[k])
-        depth = None
-        if self.fields["depth"]:
-            hd, wd = f["depth_size"][j]
-            depth = f["depth"][j, :, :hd, :wd]
-        return Sample(images=f["images"][j], intrinsics=f["intrinsics"][j],
-                      poses=f["poses"][j] if self.fields["poses"] else None, depth=depth,
-                      labels=f["labels"][j] if self.fields["labels"] else None)
+        j = i - int(self.offsets[k])
+        with self._reading(self.shards[k]):
+            f = self._file(k)
+            depth = None
+            if self.fields["depth"]:
+                hd, wd = f["depth_size"][j]
+                depth = f["depth"][j, :, :hd, :wd]
+            return Sample(images=f["images"][j], intrinsics=f["intrinsics"][j],
+                          poses=f["poses"][j] if self.fields["poses"] else None, depth=depth,
+                          labels=f["labels"][j] if self.fields["labels"] else None)
 
     def __getstate__(self):
         state = dict(self.__dict__)

@@ -272,23 +272,93 @@ def _open_live(live_dir: Path | None, resume_step: int):
     return Live(str(live_dir), resume=resume_step > 0, dvcyaml=False, save_dvc_exp=False)
 
 
+PACKAGE_DIR = Path(__file__).resolve().parents[1]  # the bss package
+UNREADABLE_SUFFIX = ".unreadable"  # last.pt -> last.pt.unreadable: set aside, kept for a post-mortem
+
+
+def _source_file(fn) -> Path | None:
+    """The .py file defining `fn` (through functools.partial), or None for builtins."""
+    fn = getattr(fn, "func", fn)
+    module = sys.modules.get(getattr(fn, "__module__", None) or "")
+    name = getattr(module, "__file__", None)
+    return Path(name).resolve() if name and name.endswith(".py") else None
+
+
+def code_fingerprint(loss_fn: Callable | None = None) -> dict[str, str]:
+    """{file: sha256} of every source file of the bss package and of the file defining `loss_fn`.
+
+    Part of the resume fingerprint: a state saved before the loss (or any bss code) changed would otherwise be
+    resumed as if the killed run had used the new code. Every bss file counts, not only the imported ones, so
+    that the fingerprint does not depend on what else the process happened to import; an edit anywhere in bss
+    therefore restarts a killed run from step 0 (safe, and only the interrupted run pays).
+    """
+    files = sorted(PACKAGE_DIR.rglob("*.py"))
+    extra = _source_file(loss_fn)
+    if extra is not None and PACKAGE_DIR not in extra.parents:
+        files.append(extra)
+    base = PACKAGE_DIR.parent
+    return {(str(f.relative_to(base)) if base in f.parents else str(f)): file_sha256(f) for f in files}
+
+
+def _set_aside(ckpt_path: Path, reason: str, runtime: Runtime) -> int:
+    """Rename an unusable resume state out of the way (main rank only) with a warning; returns step 0."""
+    if runtime.is_main:
+        aside = ckpt_path.with_name(ckpt_path.name + UNREADABLE_SUFFIX)
+        os.replace(ckpt_path, aside)
+        print(f"{ckpt_path}: {reason}; set aside as {aside.name}, starting from step 0", file=sys.stderr)
+    return 0
+
+
+def _resume(ckpt_path: Path, models: Mapping[str, nn.Module], optimizer: torch.optim.Optimizer,
+            fingerprint: str, code: dict[str, str], runtime: Runtime) -> int:
+    """Load the resume state into `models` and `optimizer` and return its step, or return 0 leaving both as
+    they were: when it was saved with other settings or code (ignored), or cannot be used (set aside)."""
+    try:
+        state = torch.load(ckpt_path, map_location=runtime.device, weights_only=True)
+        step = int(state["step"])
+        saved_models, saved_fingerprint, saved_code = state["models"], state["fingerprint"], state.get("code")
+    except Exception as exc:  # truncated, not a torch file, refused by weights_only, or not a resume state
+        return _set_aside(ckpt_path, f"unreadable resume state ({type(exc).__name__}: {exc})", runtime)
+    if saved_fingerprint != fingerprint:
+        if runtime.is_main:
+            print(f"{ckpt_path}: saved by a run with other settings; starting from step 0", file=sys.stderr)
+        return 0
+    if saved_code != code:
+        if runtime.is_main:
+            saved_code = saved_code if isinstance(saved_code, Mapping) else {}
+            changed = sorted(k for k in set(code) | set(saved_code) if code.get(k) != saved_code.get(k))
+            print(f"{ckpt_path}: saved by a run of other code ({', '.join(changed[:3])}"
+                  f"{' ...' if len(changed) > 3 else ''} changed since); starting from step 0", file=sys.stderr)
+        return 0
+    initial = {name: {k: v.clone() for k, v in m.state_dict().items()} for name, m in models.items()}
+    try:
+        for name, m in models.items():
+            m.load_state_dict(saved_models[name])
+        optimizer.load_state_dict(state["optimizer"])
+    except Exception as exc:  # weights of other shapes, a missing model: restore what the caller gave
+        for name, m in models.items():
+            m.load_state_dict(initial[name])
+        optimizer.load_state_dict(make_optimizer(models, optimizer.defaults["lr"]).state_dict())
+        return _set_aside(ckpt_path, f"does not fit the models ({type(exc).__name__}: {exc})", runtime)
+    return step
+
+
 def make_optimizer(models: Mapping[str, nn.Module], lr: float | Mapping[str, float]) -> torch.optim.Adam:
     """Adam over every trainable parameter of `models`, fused: one kernel for all parameters (on CPU about 4x
     faster than the per-tensor loop at the default sizes).
 
     lr: one rate for all, or {model name: rate} for one parameter group per model (a fresh pose net beside
-    fine-tuned depth and segmentation nets needs a far larger rate than they do; models not named get none).
+    fine-tuned depth and segmentation nets needs a far larger rate than they do).
     """
     def trainable(m: nn.Module) -> list[nn.Parameter]:
         return [p for p in m.parameters() if p.requires_grad]
 
     if not isinstance(lr, Mapping):
         return torch.optim.Adam([p for m in models.values() for p in trainable(m)], lr=lr, fused=True)
-    unknown = sorted(set(lr) - set(models))
-    if unknown:
-        raise ValueError(f"lr: rates for {unknown}, which are not among the models {sorted(models)}")
-    groups = [{"params": trainable(models[name]), "lr": rate} for name, rate in lr.items()]
-    return torch.optim.Adam([g for g in groups if g["params"]], fused=True)
+    trained = sorted(name for name, m in models.items() if trainable(m))
+    if sorted(set(lr) & set(trained)) != trained or set(lr) - set(models):
+        raise ValueError(f"lr: expected a rate for each trainable model {trained}, got {sorted(lr)}")
+    return torch.optim.Adam([{"params": trainable(models[name]), "lr": lr[name]} for name in trained], fused=True)
 
 
 def train(models: Mapping[str, nn.Module], loss_fn: LossFn, dataset: Dataset, *, steps: int, batch_size: int,
@@ -299,8 +369,10 @@ def train(models: Mapping[str, nn.Module], loss_fn: LossFn, dataset: Dataset, *,
 
     loss_fn(nets, batch) -> (total, terms): `nets` are the models (DDP-wrapped under torchrun), `batch` the
     collated items on the device; terms are unweighted scalars, logged by name. Modes (train/eval) are left
-    as the caller set them. Resumes from `<state_dir>/last.pt` when its fingerprint matches (a state from
-    other settings is discarded); checkpoints every `checkpoint_every` steps and at the end.
+    as the caller set them. Resumes from `<state_dir>/last.pt` when both its config fingerprint and its code
+    fingerprint (code_fingerprint) match; a state from other settings or code is ignored, an unreadable one
+    set aside (`_resume`). Checkpoints every `checkpoint_every` steps and at the end; a full disk raises
+    bss.io.DiskFullError and keeps the previous checkpoint.
     """
     runtime = runtime or Runtime(resolve_device("auto"))
     state_dir = Path(state_dir)
@@ -313,16 +385,8 @@ def train(models: Mapping[str, nn.Module], loss_fn: LossFn, dataset: Dataset, *,
         to_device(m, runtime.device)
     optimizer = make_optimizer(models, lr)
 
-    start = 0
-    if ckpt_path.exists():
-        state = torch.load(ckpt_path, map_location=runtime.device, weights_only=True)
-        if state["fingerprint"] == fingerprint:
-            for name, m in models.items():
-                m.load_state_dict(state["models"][name])
-            optimizer.load_state_dict(state["optimizer"])
-            start = int(state["step"])
-        elif runtime.is_main:
-            print(f"{ckpt_path}: saved by a run with other settings; starting from step 0", file=sys.stderr)
+    code = code_fingerprint(loss_fn)
+    start = _resume(ckpt_path, models, optimizer, fingerprint, code, runtime) if ckpt_path.exists() else 0
 
     if runtime.distributed:
         # find_unused_parameters: some stages leave a head untrained (e.g. the outlier mask when supervised).
@@ -391,7 +455,7 @@ def train(models: Mapping[str, nn.Module], loss_fn: LossFn, dataset: Dataset, *,
                 flush(done)
             if checkpoint:
                 if runtime.is_main:
-                    _save_atomic({"step": done, "fingerprint": fingerprint,
+                    _save_atomic({"step": done, "fingerprint": fingerprint, "code": code,
                                   "models": {k: m.state_dict() for k, m in models.items()},
                                   "optimizer": optimizer.state_dict()}, ckpt_path)
                 if runtime.distributed:

@@ -1,0 +1,223 @@
+"""Faults and bad inputs: what a user gets for a damaged shard, a mis-sized Cityscapes image, a full disk, a
+killed prepare, and a failing stage (one line, no traceback). Resume-state faults are in test_loop.py."""
+from __future__ import annotations
+
+import errno
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import psutil
+import pytest
+
+from bss import io
+from bss.config import DatasetConfig
+from bss.data import cityscapes, snippets
+from bss.data.realio import DatasetError
+from bss.data.snippets import PreparedDataError, PreparedSplit, read_manifest
+from conftest import make_prepared, write_params
+from fixtures_real import CS_SIZE, flat_rgb, write_cityscapes, write_png
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
+
+
+def read_all(folder: Path) -> int:
+    """Read every item of every split (the way training does); returns the item count."""
+    n = 0
+    for split in read_manifest(folder)["splits"]:
+        data = PreparedSplit(folder, split)
+        for i in range(len(data)):
+            data[i]
+            n += 1
+    return n
+
+
+# ------------------------------------------------------------------------------------------------ bss.io
+def test_write_json_keeps_the_bytes_and_a_failed_write_keeps_the_old_file(tmp_path):
+    path = tmp_path / "m.json"
+    io.write_json(path, {"b": 1, "a": [1.5, "x"], "p": Path("p")})
+    assert path.read_bytes() == b'{\n  "a": [\n    1.5,\n    "x"\n  ],\n  "b": 1,\n  "p": "p"\n}\n'
+
+    def fills_the_disk(tmp: Path) -> None:
+        tmp.write_text("half")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    with pytest.raises(io.DiskFullError, match=rf"{path}: the disk is full") as caught:
+        io.atomic_write(path, fills_the_disk)
+    assert caught.value.errno == errno.ENOSPC
+    assert io.read_json(path) == {"a": [1.5, "x"], "b": 1, "p": "p"}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.json"]  # no temporary file left behind
+
+
+def test_read_json_names_a_missing_or_corrupt_file(tmp_path):
+    with pytest.raises(FileNotFoundError, match=rf"{tmp_path / 'no.json'}: no such metrics file"):
+        io.read_json(tmp_path / "no.json", "metrics file")
+    (tmp_path / "bad.json").write_text('{"a": 1,')
+    with pytest.raises(ValueError, match=r"bad.json: not a valid JSON file \(Expecting .* line 1 column 9\)"):
+        io.read_json(tmp_path / "bad.json")
+
+
+# ------------------------------------------------------------------------------------- damaged shards
+@pytest.fixture
+def prepared(tmp_path, tiny_data) -> Path:
+    """A private copy of the tiny cs folder, to damage."""
+    return Path(shutil.copytree(tiny_data("cs"), tmp_path / "cs"))
+
+
+def test_truncated_shard_names_the_shard_and_the_stage_to_rerun(prepared):
+    shard = prepared / "train_000.h5"
+    shard.write_bytes(shard.read_bytes()[: shard.stat().st_size // 2])
+    with pytest.raises(PreparedDataError, match=rf"{shard}: damaged prepared data .*rerun prepare_cs"):
+        PreparedSplit(prepared, "train")
+
+
+def test_damaged_bytes_in_one_item_name_the_shard_when_that_item_is_read(prepared):
+    shard = prepared / "train_000.h5"
+    with h5py.File(shard, "r") as f:
+        chunk = f["images"].id.get_chunk_info(1)  # item 1's compressed image bytes
+    raw = bytearray(shard.read_bytes())
+    raw[chunk.byte_offset:chunk.byte_offset + chunk.size] = b"\xff" * chunk.size
+    shard.write_bytes(bytes(raw))
+    data = PreparedSplit(prepared, "train")
+    assert data[0].images.shape == (1, 32, 64, 3)  # the other items still read
+    with pytest.raises(PreparedDataError, match=rf"{shard}: damaged prepared data .*rerun prepare_cs"):
+        data[1]
+
+
+# ------------------------------------------------------------------------------------------ Cityscapes
+def test_a_half_size_cityscapes_image_beside_full_size_ones_is_refused(tmp_path):
+    root = write_cityscapes(tmp_path / "cs")
+    h, w = CS_SIZE
+    small = root / "leftImg8bit" / "train" / "bochum" / "bochum_000000_000313_leftImg8bit.png"
+    write_png(small, flat_rgb(h // 2, w // 2, 90))  # same camera file, half the pixels
+    cfg = DatasetConfig(source="cityscapes", root=str(root), height=16, width=32, seed=0, splits={"train": 2},
+                        options={})
+    _, splits = cityscapes.cityscapes_splits("cs", cfg)
+    train = splits["train"]
+    assert train.load(train.items[0]).intrinsics[0, 0] == pytest.approx(80.0 * 32 / 64)  # aachen: full size
+    with pytest.raises(DatasetError, match=rf"{small}: image is 32x20, expected 64x40 like .*aachen"):
+        train.load(train.items[1])
+
+
+# ------------------------------------------------------------------------------------------ full disk
+def test_full_disk_during_prepare_names_the_shard_and_keeps_the_old_folder(tmp_path, monkeypatch):
+    out = make_prepared(tmp_path / "cs", "cs", {"train": 2, "test": 2})
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    real_fill = snippets._fill_shard
+
+    def fill_then_run_out_of_space(path, *args):
+        real_fill(path, *args)
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(snippets, "_fill_shard", fill_then_run_out_of_space)
+    with pytest.raises(io.DiskFullError, match=r"cs.partial/\w+_000.h5: the disk is full"):
+        make_prepared(out, "cs", {"train": 3, "test": 2})  # other items: every shard is written again
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert not [p for p in (tmp_path / "cs.partial").iterdir() if p.suffix == ".tmp"]
+
+
+FSIZE_SCRIPT = textwrap.dedent("""
+    import resource, signal, sys
+    from pathlib import Path
+    from bss.config import DatasetConfig
+    from bss.data.snippets import write_prepared
+    from bss.data.sources import SOURCES
+
+    loads = []
+    cfg = DatasetConfig(source="synthetic", root=None, height=32, width=64, seed=11, splits={"train": 20},
+                        options={})
+    classes, sources = SOURCES["synthetic"]("cs", cfg)
+    src = sources["train"]
+
+    def counted(ref):
+        loads.append(ref)
+        return src.load(ref)
+
+    sources["train"] = type(src)(src.kind, src.items, counted)
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the limit fails with EFBIG, as ENOSPC would
+    resource.setrlimit(resource.RLIMIT_FSIZE, (int(sys.argv[2]), resource.RLIM_INFINITY))
+    try:
+        write_prepared(Path(sys.argv[1]), dataset="cs", source="synthetic", classes=classes, height=32, width=64,
+                       splits=sources, workers=1, progress=False)
+    except OSError as e:
+        print(f"{len(loads)} loads; {type(e).__name__}: {e}")
+""")
+
+
+def test_a_failed_hdf5_write_stops_prepare_at_that_item(tmp_path):
+    """A real failing write (the file-size limit) inside HDF5: the first item past the limit stops prepare."""
+    proc = subprocess.run([sys.executable, "-c", FSIZE_SCRIPT, str(tmp_path / "cs"), "20000"], env=ENV,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    loads, _, message = proc.stdout.strip().partition(" loads; ")
+    # 20 items of ~2.7 kB compressed each would need ~55 kB: the limit is reached within the first ten
+    assert 1 <= int(loads) < 10, proc.stdout
+    assert message.startswith(f"WriteError: {tmp_path / 'cs.partial' / 'train_000.h5'}: cannot be written "
+                              "(File too large)"), message
+    assert not (tmp_path / "cs").exists()
+
+
+# ------------------------------------------------------------------------------------------ killed prepare
+def test_sigkill_of_prepare_takes_its_workers_and_the_rerun_publishes_readable_data(tmp_path):
+    splits = {"train": 40, "snippets": 12, "test": 30}
+    params = write_params(tmp_path / "params.yaml", {"datasets.cs.splits": splits})
+    out = tmp_path / "cs"
+    cmd = [sys.executable, "-m", "stages.prepare", "--dataset", "cs", "--params", str(params), "--out", str(out),
+           "--workers", "2"]
+    proc = subprocess.Popen(cmd + ["--figure", str(tmp_path / "sheet.png")], cwd=ROOT, env=ENV,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    partial = tmp_path / "cs.partial"
+    deadline = time.time() + 120
+    workers: list[psutil.Process] = []
+    while len(workers) < 2 or not any(p.suffix == ".tmp" for p in partial.glob("*")):  # mid-shard
+        assert proc.poll() is None and time.time() < deadline, "prepare ended before it was killed"
+        workers = psutil.Process(proc.pid).children()
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    gone, alive = psutil.wait_procs(workers, timeout=10)
+    assert not alive, f"workers outlived the killed prepare: {alive}"
+    assert not out.exists()
+
+    rerun = subprocess.run(cmd, cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=300)
+    assert rerun.returncode == 0, rerun.stderr
+    assert read_all(out) == sum(splits.values())
+    assert not partial.exists() and not [p for p in out.iterdir() if p.suffix == ".tmp"]
+
+
+def test_a_damaged_shard_left_in_partial_is_rendered_again(tmp_path):
+    out = make_prepared(tmp_path / "cs", "cs", {"train": 2, "test": 2})
+    expected = (out / "train_000.h5").read_bytes()
+    partial = tmp_path / "cs.partial"
+    partial.mkdir()
+    (partial / "train_000.h5").write_bytes(expected[: len(expected) // 2])  # what an orphaned writer left
+    shutil.copy(out / "test_000.h5", partial / "test_000.h5")
+    make_prepared(out, "cs", {"train": 2, "test": 2})
+    assert (out / "train_000.h5").read_bytes() == expected and read_all(out) == 4
+
+
+# ------------------------------------------------------------------------------------------ stage errors
+@pytest.mark.parametrize("stage, args", [
+    ("supervise", ["--dataset", "cs", "--data", "{tmp}/absent", "--out", "{tmp}/m", "--live", "{tmp}/l"]),
+    ("evaluate", ["--exp", "nope", "--data", "{tmp}/d", "--sup", "{tmp}/s", "--boot", "{tmp}/b", "--out", "{tmp}/e",
+                  "--figures", "{tmp}/f", "--metrics", "{tmp}/m.json"]),
+])
+def test_a_failing_stage_prints_one_line_and_exits_non_zero(tmp_path, stage, args):
+    params = write_params(tmp_path / "params.yaml")
+    cmd = [sys.executable, "-m", f"stages.{stage}", *(a.format(tmp=tmp_path) for a in args), "--params", str(params)]
+    proc = subprocess.run(cmd, cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"{stage}: "), proc.stderr
+    traced = subprocess.run(cmd, cwd=ROOT, env={**ENV, "BSS_TRACEBACK": "1"}, capture_output=True, text=True,
+                            timeout=120)
+    assert traced.returncode == 1 and "Traceback (most recent call last)" in traced.stderr
