@@ -5,10 +5,13 @@
 seed: 0            # global seed: network initialisation, data order, augmentation
 device: auto       # auto = CUDA when present, else CPU
 
-datasets:
+datasets:          # cs, k, sn, sun; experiments name them
   # source: synthetic (a rendered stand-in world of the same name) or a real adapter:
-  #   kitti_raw | cityscapes | scannet | sunrgbd, reading `root` (see README, "Real datasets").
+  #   kitti_raw | cityscapes | scannet | sunrgbd, reading `root` (null for synthetic; see README, "Real datasets").
+  # height, width: the images the networks see, in pixels (multiples of 32: the networks downsample 32x).
+  # seed: the synthetic world's seed (real sources do not use it).
   # splits: number of items per split (labeled frames, 3-frame snippets, test frames, odometry frames).
+  # options: source-specific settings, checked by the source (profiles/paper.yaml shows the real adapters').
   cs:              # Cityscapes stand-in: city streets, 11 classes, busy with cars and pedestrians
     source: synthetic
     root: null
@@ -42,22 +45,24 @@ datasets:
     splits: {train: 320, test: 64}
     options: {}
 
-models:            # width multipliers: 1.0 is the published architecture (README lists parameter counts)
-  # init: path of a local torchvision-format ResNet-50 state dict (.pth) to start the encoder from, or null
-  # (the default trains from scratch; nothing is ever downloaded).
+models:            # width: channel multiplier, 1.0 is the published architecture (README lists parameter counts)
+  # init: path of a local torchvision-format ResNet-50 state dict (.pth) to start from (DispNet: its first conv),
+  # or null (the default trains from scratch; nothing is ever downloaded).
   dispnet: {width: 0.25, init: null}
   # output_scale: factor on the pose net's raw outputs. SfMLearner's 0.01 (profiles/paper.yaml) suits its long
   # schedule; this short one must reach metric motion (the supervised depth is metric) in a few hundred steps.
   posenet: {width: 0.25, output_scale: 0.1}
+  # dropout: drop probability on AdapNet++'s res5c residual branch in stage 1 (stage 2 turns it off, paper §III-C);
+  # init: as dispnet's, for AdapNet++'s whole ResNet-50 backbone (needs width 1.0).
   adapnet: {width: 0.125, dropout: 0.5, init: null}
 
 supervise:         # stage 1: depth (L1 on inverse depth) + segmentation (cross-entropy), labeled frames
-  steps: 600
-  batch_size: 8
-  lr: 0.001
-  scale_max: 1.15  # random scale-and-crop augmentation: zoom in [1, scale_max], crop back
-  checkpoint_every: 200
-  log_every: 10
+  steps: 600            # optimiser steps
+  batch_size: 8         # items per step, over all processes
+  lr: 0.001             # Adam's learning rate
+  scale_max: 1.15       # random scale-and-crop augmentation: zoom in [1, scale_max], crop back
+  checkpoint_every: 200 # steps between resumable checkpoints
+  log_every: 10         # steps between logged losses
   # DataLoader processes. 0 on 2 cores: loading takes ~2.5 ms per item, while a worker would take a core
   # from the training step (measured: 1 thread 0.54 s, 2 threads 0.32 s per bootstrapped step).
   workers: 0
@@ -74,15 +79,18 @@ bootstrap:         # stage 2 (and the self-supervised-only ablation, same hyper-
 # Loss weights (paper §III-D), named after the losses. These are the defaults every experiment inherits;
 # experiments.<exp>.weights holds only what that experiment changes. All losses are means over pixels.
 weights:
-  photometric: 1.0
-  ssim: 0.15
-  semantic_consistency: 0.8
-  smoothness: 0.025
-  outlier: 0.08
-  depth_prior: 0.08
-  semantic_prior: 1.5
+  photometric: 1.0            # L_pho (eq. 2): outlier-weighted L1 between target and warped source
+  ssim: 0.15                  # L_SSIM (eq. 3): outlier-weighted 1 - SSIM between target and warped source
+  semantic_consistency: 0.8   # L_sc (eq. 4): L1 between target and warped source segmentation
+  smoothness: 0.025           # L_sm (eq. 5): edge-aware smoothness of the mean-normalised depth
+  outlier: 0.08               # L_om (eq. 6): -log of the outlier mask, pulling it towards all-inliers
+  depth_prior: 0.08           # L_D (eq. 7): L1 from the frozen stage-1 depth (the teacher)
+  semantic_prior: 1.5         # L_S (eq. 8): L1 from the frozen stage-1 segmentation (the teacher)
 
-experiments:       # supervised data -> self-supervised data, tested on `test`
+experiments:       # supervised data -> self-supervised data (cs2k: Cityscapes -> KITTI), tested on `test`
+  # supervised: the labeled dataset of stage 1 (and of the teacher); selfsup: the dataset of the unlabeled
+  # snippets of stage 2; test: the dataset whose test split is evaluated; weights: only the loss weights this
+  # experiment changes (the rest come from `weights` above).
   sn2sn:
     supervised: sn
     selfsup: sn
@@ -104,8 +112,8 @@ experiments:       # supervised data -> self-supervised data, tested on `test`
     test: k
     weights: {smoothness: 0.01, outlier: 0.07, depth_prior: 0.03}
 
-evaluate:
-  outdoor_depth: {min: 0.001, max: 80.0}   # Eigen protocol caps (KITTI, Cityscapes)
-  indoor_depth: {min: 0.001, max: 10.0}    # ScanNet: sensor range up to 10 m
+evaluate:          # the evaluation stages' settings
+  outdoor_depth: {min: 0.001, max: 80.0}   # min..max in metres outdoors: the Eigen protocol's caps (KITTI, Cityscapes)
+  indoor_depth: {min: 0.001, max: 10.0}    # min..max in metres indoors: ScanNet's sensor range is up to 10 m
   ate_snippet: 5                           # SfMLearner's 5-frame snippets for ATE
   figure_samples: 4                        # rows of the qualitative figures

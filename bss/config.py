@@ -1,20 +1,31 @@
-"""Typed parameters: params.yaml -> validated dataclasses.
+"""Typed parameters: params.yaml -> validated dataclasses, read by walking the dataclasses themselves.
 
-Validation happens before any work starts: an unknown or missing key names itself and the valid keys, a
-negative weight, an unknown dataset source or an experiment that points at a dataset that does not exist
-each raise one `ConfigError` naming the key. Experiments inherit the top-level `weights` and override only
-what `experiments.<exp>.weights` sets (paper §III-D uses one set per experiment).
+The dataclasses below are the whole schema. A field's type says what its key holds, its `param(...)` its
+one-line doc, its checks and (for the networks' options) its default, so adding a param is adding one field
+(and its documented line in params.yaml and profiles/, which tests/test_params_schema.py holds to the fields).
+Validation happens before any work starts: an unknown or missing key names itself and the valid keys, a bad
+value names its key and what was expected, each in one `ConfigError` that starts with the file's name.
+Experiments inherit the top-level `weights` and override only what `experiments.<exp>.weights` sets (paper
+§III-D uses one set per experiment).
+
+Files are read with YAML 1.2 numbers, as DVC reads and writes them (`lr: 1e-4` is a float); non-finite numbers
+and a key written twice in one mapping are errors.
 """
 from __future__ import annotations
 
 import atexit
 import dataclasses
+import functools
 import json
+import math
 import os
+import re
 import sys
-from dataclasses import dataclass, fields
+import typing
+from dataclasses import MISSING, Field, dataclass, field, fields
 from pathlib import Path
-from typing import Any, Mapping
+from types import NoneType
+from typing import Any, Callable, Iterator, Mapping
 
 import yaml
 
@@ -64,6 +75,10 @@ class _Node:
                 _record(f"{key}{name}")
         return value
 
+    def problems(self) -> Iterator[tuple[str, str]]:
+        """(key relative to this node, "" for the node itself; message) for each rule that spans fields."""
+        return iter(())
+
 
 class _KeyedDict(dict):
     """A read-only-by-convention dict of params that records the keys read from it."""
@@ -102,93 +117,192 @@ def _keyed(node, key: str):
     return node
 
 
-@dataclass(frozen=True)
-class LossWeights(_Node):
-    """Weights of the seven losses, in the paper's order (eqs. 2-8)."""
+# --- the schema's building blocks ------------------------------------------------------------------------------
 
-    photometric: float
-    ssim: float
-    semantic_consistency: float
-    smoothness: float
-    outlier: float
-    depth_prior: float
-    semantic_prior: float
+Check = Callable[[Any], "str | None"]  # a value -> what is wrong with it, or None
+
+
+def param(doc: str, *checks: Check, default: Any = MISSING, keys: tuple[str, tuple[str, ...]] | None = None,
+          nonempty: bool = False) -> Any:
+    """A params field. `doc`: one line, quoted when the key is missing. `checks` run in order on the value, on
+    each value of a dict field. `default` makes the key optional. Dict fields only: `keys` = (what a key is,
+    the valid keys); `nonempty` refuses an empty mapping (otherwise an empty `options:` reads as {})."""
+    return field(default=default, metadata={"doc": doc, "checks": checks, "keys": keys, "nonempty": nonempty})
+
+
+def param_fields(cls: type) -> list[Field]:
+    """The params of a schema class: its `param(...)` fields (`Params.path` is where they came from, not one)."""
+    return [f for f in fields(cls) if "doc" in f.metadata]
+
+
+def defaults(cls: type) -> dict[str, Any]:
+    """The params of `cls` that have a default, with it (the networks' options: bss.nets reads them here)."""
+    return {f.name: f.default for f in param_fields(cls) if f.default is not MISSING}
+
+
+def positive(value) -> str | None:
+    return None if value > 0 else f"must be positive, got {value!r}"
+
+
+def at_least(minimum: float) -> Check:
+    return lambda value: None if value >= minimum else f"must be >= {minimum}, got {value!r}"
+
+
+def one_of(choices: tuple[str, ...]) -> Check:
+    return lambda value: None if value in choices else f"expected one of {list(choices)}, got {value!r}"
+
+
+def probability(value) -> str | None:
+    return None if 0 <= value < 1 else f"must be in [0, 1), got {value!r}"
+
+
+def multiple_of_32(value) -> str | None:
+    return None if value % 32 == 0 else f"must be a multiple of 32 (the networks downsample 32x), got {value}"
+
+
+def odd(value) -> str | None:
+    return None if value % 2 else f"must be odd (chained 3-frame windows), got {value}"
+
+
+# --- the schema ------------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True, kw_only=True)
+class LossWeights(_Node):
+    """Weights of the seven losses, in the paper's order (eqs. 2-8); 0 switches a loss off."""
+
+    photometric: float = param("L_pho: outlier-weighted L1 between target and warped source", at_least(0.0))
+    ssim: float = param("L_SSIM: outlier-weighted 1 - SSIM between target and warped source", at_least(0.0))
+    semantic_consistency: float = param("L_sc: L1 between target and warped source segmentation",
+                                        at_least(0.0))
+    smoothness: float = param("L_sm: edge-aware smoothness of the mean-normalised depth", at_least(0.0))
+    outlier: float = param("L_om: -log of the outlier mask, pulling it towards all-inliers", at_least(0.0))
+    depth_prior: float = param("L_D: L1 from the frozen stage-1 depth (the teacher)", at_least(0.0))
+    semantic_prior: float = param("L_S: L1 from the frozen stage-1 segmentation (the teacher)", at_least(0.0))
 
     def as_dict(self) -> dict[str, float]:
-        return dataclasses.asdict(self)
+        return {name: getattr(self, name) for name in LOSS_NAMES}
 
 
-@dataclass(frozen=True)
+LOSS_NAMES = tuple(f.name for f in param_fields(LossWeights))
+
+
+@dataclass(frozen=True, kw_only=True)
 class DatasetConfig(_Node):
-    source: str  # synthetic or a real adapter (bss.data.sources)
-    root: str | None  # the real dataset's folder; unused by synthetic
-    height: int
-    width: int
-    seed: int
-    splits: dict[str, int]  # split name -> number of items
-    options: dict[str, Any]  # source-specific settings, validated by the source itself
+    source: str = param("synthetic, or the real adapter that reads `root` (bss.data.sources)", one_of(SOURCES))
+    root: str | None = param("the real dataset's folder; null for synthetic")
+    height: int = param("image height the networks see", positive, multiple_of_32)
+    width: int = param("image width the networks see", positive, multiple_of_32)
+    seed: int = param("seed of the synthetic world (real sources do not use it)", at_least(0))
+    splits: dict[str, int] = param("split name -> number of items", positive, nonempty=True)
+    options: dict[str, Any] = param("source-specific settings, checked by the source itself")
+
+    def problems(self):
+        if self.source != "synthetic" and self.root is None:
+            yield "root", f"source {self.source!r} reads a real dataset: set root to its folder"
 
 
-@dataclass(frozen=True)
-class NetConfig(_Node):
-    width: float  # channel multiplier; 1.0 = the published architecture
-    dropout: float | None = None  # AdapNet++ only
-    init: str | None = None  # local torchvision-format ResNet-50 state dict, or None
-    output_scale: float | None = None  # pose net only: factor on its raw outputs (SfMLearner: 0.01)
+# The networks' options. Their defaults are the networks' own (bss.nets takes them from here); every profile
+# sets them all, so the defaults only matter to a network built in code without them.
+
+@dataclass(frozen=True, kw_only=True)
+class DispNetConfig(_Node):
+    width: float = param("channel multiplier; 1.0 = SfMLearner's DispNet", positive, default=1.0)
+    init: str | None = param("local torchvision-format ResNet-50 state dict to start the first conv from, or null",
+                             default=None)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
+class PoseNetConfig(_Node):
+    width: float = param("channel multiplier; 1.0 = SfMLearner's pose net", positive, default=1.0)
+    # SfMLearner's 0.01 keeps the raw outputs small at initialisation.
+    output_scale: float = param("factor on the raw pose outputs", positive, default=0.01)
+
+
+@dataclass(frozen=True, kw_only=True)
+class AdapNetConfig(_Node):
+    width: float = param("channel multiplier; 1.0 = the published AdapNet++", positive, default=1.0)
+    # The public code uses 0.7 at the published size; the small default networks learn less with it.
+    dropout: float = param("drop probability on res5c's residual branch in stage 1", probability, default=0.5)
+    init: str | None = param("local torchvision-format ResNet-50 state dict to start the backbone from, or null",
+                             default=None)
+
+
+NetConfig = DispNetConfig | PoseNetConfig | AdapNetConfig  # any one network's config (bss.train's annotations)
+
+
+@dataclass(frozen=True, kw_only=True)
 class ModelsConfig(_Node):
-    dispnet: NetConfig
-    posenet: NetConfig
-    adapnet: NetConfig
+    dispnet: DispNetConfig = param("depth and outlier-mask network")
+    posenet: PoseNetConfig = param("ego-motion network")
+    adapnet: AdapNetConfig = param("segmentation network")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ScheduleConfig(_Node):
-    steps: int
-    batch_size: int
-    lr: float
-    scale_max: float  # augmentation zoom in [1, scale_max]
-    checkpoint_every: int
-    log_every: int
-    workers: int  # DataLoader worker processes
+    """A training stage's schedule (stage 1's; stage 2's adds its own fields in BootstrapConfig)."""
+
+    steps: int = param("optimiser steps", positive)
+    batch_size: int = param("items per step, over all processes", positive)
+    lr: float = param("Adam's learning rate", positive)
+    scale_max: float = param("augmentation: zoom in [1, scale_max], then crop back", at_least(1.0))
+    checkpoint_every: int = param("steps between resumable checkpoints", positive)
+    log_every: int = param("steps between logged losses", positive)
+    workers: int = param("DataLoader worker processes", at_least(0))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
+class BootstrapConfig(ScheduleConfig):
+    """Stage 2's schedule (and the self-supervised-only ablation's): a field added here is a `bootstrap.` param
+    that `supervise` does not have."""
+
+
+@dataclass(frozen=True, kw_only=True)
 class ExperimentConfig(_Node):
-    supervised: str  # dataset of the supervised stage (and of the teacher)
-    selfsup: str  # dataset of the unlabeled snippets
-    test: str  # dataset whose test split is evaluated
-    weights: dict[str, float]  # only the weights this experiment changes
+    supervised: str = param("dataset of the supervised stage (and of the teacher)")
+    selfsup: str = param("dataset of the unlabeled snippets")
+    test: str = param("dataset whose test split is evaluated")
+    weights: dict[str, float] = param("only the loss weights this experiment changes", at_least(0.0),
+                                      keys=("key", LOSS_NAMES))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class DepthCaps(_Node):
-    min: float
-    max: float
+    min: float = param("nearest depth evaluated, in metres", positive)
+    max: float = param("farthest depth evaluated, in metres", positive)
+
+    def problems(self):
+        if self.max <= self.min:
+            yield "", f"max must exceed min, got {self.min}..{self.max}"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class EvalConfig(_Node):
-    outdoor_depth: DepthCaps
-    indoor_depth: DepthCaps
-    ate_snippet: int
-    figure_samples: int
+    outdoor_depth: DepthCaps = param("depth caps outdoors (Eigen protocol)")
+    indoor_depth: DepthCaps = param("depth caps indoors")
+    ate_snippet: int = param("frames per ATE snippet", at_least(3), odd)
+    figure_samples: int = param("rows of the qualitative figures", positive)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Params(_Node):
-    seed: int
-    device: str
-    datasets: dict[str, DatasetConfig]
-    models: ModelsConfig
-    supervise: ScheduleConfig
-    bootstrap: ScheduleConfig
-    weights: LossWeights
-    experiments: dict[str, ExperimentConfig]
-    evaluate: EvalConfig
+    seed: int = param("global seed: initialisation, data order, augmentation", at_least(0))
+    device: str = param("auto = CUDA when present, else CPU", one_of(DEVICES))
+    datasets: dict[str, DatasetConfig] = param("the datasets by name", keys=("dataset", DATASETS), nonempty=True)
+    models: ModelsConfig = param("the three networks")
+    supervise: ScheduleConfig = param("stage 1's schedule")
+    bootstrap: BootstrapConfig = param("stage 2's schedule")
+    weights: LossWeights = param("loss weights every experiment inherits")
+    experiments: dict[str, ExperimentConfig] = param("the experiments by name", nonempty=True)
+    evaluate: EvalConfig = param("evaluation settings")
     path: str = "params.yaml"
+
+    def problems(self):
+        for exp, cfg in self.experiments.items():
+            for role in ("supervised", "selfsup", "test"):
+                name = getattr(cfg, role)
+                if name not in self.datasets:
+                    yield (f"experiments.{exp}.{role}", f"names dataset {name!r}, which is not under datasets "
+                                                        f"(defined: {sorted(self.datasets)})")
 
     def resolved_weights(self, exp: str, only: tuple[str, ...] | None = None) -> LossWeights:
         """The experiment's weights: its own overrides on top of the top-level defaults.
@@ -197,11 +311,10 @@ class Params(_Node):
         self-supervised-only ablation's photometric, ssim, smoothness and outlier.
         """
         overrides = self.experiment(exp).weights
-        names = [f.name for f in fields(LossWeights)]
         return LossWeights(**{
             name: (overrides[name] if name in overrides else getattr(self.weights, name))
             if only is None or name in only else 0.0
-            for name in names
+            for name in LOSS_NAMES
         })
 
     def experiment(self, exp: str) -> ExperimentConfig:
@@ -210,179 +323,188 @@ class Params(_Node):
         return self.experiments[exp]
 
 
+# --- reading ---------------------------------------------------------------------------------------------------
+
+_INT, _FLOAT = "tag:yaml.org,2002:int", "tag:yaml.org,2002:float"
+
+
+class _ParamsLoader(yaml.SafeLoader):
+    """PyYAML's safe loader with DVC's numbers (YAML 1.2, as ruamel.yaml reads them) and no repeated keys."""
+
+    def __init__(self, text: str, origin: str):
+        super().__init__(text)
+        self.origin = origin
+
+    def compose_document(self):
+        # PyYAML keeps the last of two equal keys without a word, so a value edited in the wrong copy is lost.
+        node = super().compose_document()
+        self._refuse_repeated_keys(node, "", set())
+        return node
+
+    def _refuse_repeated_keys(self, node: yaml.Node, key: str, seen: set[int]) -> None:
+        if id(node) in seen:  # an alias repeats a node, possibly inside itself
+            return
+        seen.add(id(node))
+        if isinstance(node, yaml.MappingNode):
+            lines = {}
+            for key_node, value_node in node.value:
+                child = f"{key}.{key_node.value}" if key else str(key_node.value)
+                line = key_node.start_mark.line + 1
+                if isinstance(key_node, yaml.ScalarNode):
+                    if (key_node.tag, key_node.value) in lines:
+                        raise ConfigError(f"{self.origin}: {child}: written twice in one mapping, on lines "
+                                          f"{lines[key_node.tag, key_node.value]} and {line}; keep one")
+                    lines[key_node.tag, key_node.value] = line
+                self._refuse_repeated_keys(value_node, child, seen)
+        elif isinstance(node, yaml.SequenceNode):
+            for i, item in enumerate(node.value):
+                self._refuse_repeated_keys(item, f"{key}[{i}]", seen)
+
+
+def _construct_int(loader: _ParamsLoader, node: yaml.ScalarNode) -> int:
+    # YAML 1.2 has 0o/0x/0b prefixes and no octal by leading zero: `012` is 12 to DVC (YAML 1.1 made it 10).
+    text = loader.construct_scalar(node).replace("_", "")
+    return int(text, 0) if text.lstrip("+-")[:2] in ("0b", "0o", "0x") else int(text, 10)
+
+
+# Every implicit type of PyYAML's safe loader but its YAML 1.1 numbers, which are replaced below.
+_ParamsLoader.yaml_implicit_resolvers = {
+    first: [(tag, regexp) for tag, regexp in resolvers if tag not in (_INT, _FLOAT)]
+    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()}
+# Integers as ruamel.yaml (DVC) reads them: decimal, 0o, 0x, 0b, `_` separators; no YAML 1.1 `1:30` (= 90).
+# Added before the floats, whose pattern also matches a plain integer.
+_ParamsLoader.add_implicit_resolver(
+    _INT, re.compile(r"^[-+]?(?:0b[01][01_]*|0o[0-7][0-7_]*|0x[0-9a-fA-F][0-9a-fA-F_]*|[0-9][0-9_]*)$"),
+    list("-+0123456789"))
+# YAML 1.2 floats: the exponent needs neither a dot nor a sign (`1e-4`, `2e-05` as `dvc exp run -S` writes it,
+# `1E3`; strings to YAML 1.1), `.5` and `1.` are floats; .inf and .nan are read so that the parser can name them.
+_ParamsLoader.add_implicit_resolver(
+    _FLOAT, re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)?
+                            |[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$""", re.X),
+    list("-+.0123456789"))
+# PyYAML's own int constructor would read `012` as octal; its float constructor already reads every form above.
+_ParamsLoader.add_constructor(_INT, _construct_int)
+
+
+def read_yaml(path: str | Path) -> Any:
+    """A params file's data, read as DVC reads it (YAML 1.2 numbers); ConfigError on bad YAML or a repeated key."""
+    path = Path(path)
+    loader = _ParamsLoader(path.read_text(), str(path))
+    try:
+        return loader.get_single_data()
+    except yaml.YAMLError as error:
+        raise ConfigError(f"{path}: not valid YAML ({error})") from None
+    finally:
+        loader.dispose()
+
+
 def load_params(path: str | Path = "params.yaml") -> Params:
     """Read and validate params.yaml; raise ConfigError naming the file and key on any problem."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"params file {path} does not exist")
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as error:
-        raise ConfigError(f"{path}: not valid YAML ({error})") from None
-    return parse_params(raw, str(path))
+    return parse_params(read_yaml(path), str(path))
 
 
 def parse_params(raw: Any, origin: str = "params.yaml") -> Params:
     """Validate a params mapping (as read from YAML) into `Params`."""
     if os.environ.get("BSS_RECORD_PARAMS"):
         _start_recording(os.environ["BSS_RECORD_PARAMS"])
-    return _keyed(_Parser(origin).params(raw), "")
+    return _keyed(dataclasses.replace(_Parser(origin).node(Params, raw, ""), path=origin), "")
+
+
+def as_mapping(node: _Node) -> dict[str, Any]:
+    """A parsed params node back as the plain mapping of params it holds (every key, defaulted ones included)."""
+    def plain(value):
+        if isinstance(value, _Node):
+            return {f.name: plain(getattr(value, f.name)) for f in param_fields(type(value))}
+        if isinstance(value, dict):
+            return {name: plain(item) for name, item in value.items()}
+        return value
+
+    return plain(node)
+
+
+@functools.cache
+def _types(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)  # the annotations are strings (`from __future__ import annotations`)
+
+
+_EXPECTED = {int: "an integer", float: "a number", str: "a string"}
 
 
 class _Parser:
+    """Builds a schema class from a mapping, field by field, naming the first problem's dotted key."""
+
     def __init__(self, origin: str):
         self.origin = origin
 
     def fail(self, key: str, message: str):
-        raise ConfigError(f"{self.origin}: {key}: {message}")
+        raise ConfigError(f"{self.origin}: {key}: {message}" if key else f"{self.origin}: {message}")
 
-    def mapping(self, value: Any, key: str, required: tuple[str, ...], optional: tuple[str, ...] = ()) -> dict:
-        if not isinstance(value, Mapping):
-            self.fail(key, f"expected a mapping with keys {list(required + optional)}, got {value!r}")
-        unknown = [k for k in value if k not in required + optional]
-        if unknown:
-            self.fail(f"{key}.{unknown[0]}", f"unknown key; valid keys are {list(required + optional)}")
-        missing = [k for k in required if k not in value]
-        if missing:
-            self.fail(f"{key}.{missing[0]}", f"missing key; {key} needs {list(required)}")
-        return dict(value)
+    def node(self, cls: type, raw: Any, key: str) -> _Node:
+        params = param_fields(cls)
+        names = [f.name for f in params]
+        required = [f.name for f in params if f.default is MISSING]
+        if not isinstance(raw, Mapping):
+            self.fail(key, f"expected a mapping with keys {names}, got {raw!r}")
+        for name in raw:
+            if name not in names:
+                self.fail(_join(key, name), f"unknown key; valid keys are {names}")
+        for f in params:
+            if f.name in required and f.name not in raw:
+                self.fail(_join(key, f.name), f"missing key ({f.metadata['doc']}); "
+                                              f"{key or 'the top level'} needs {required}")
+        node = cls(**{f.name: self.value(_types(cls)[f.name], raw[f.name], _join(key, f.name), f)
+                      for f in params if f.name in raw})
+        for child, message in node.problems():
+            self.fail(_join(key, child), message)
+        return node
 
-    def number(self, value: Any, key: str, *, integer: bool = False, positive: bool = False,
-               minimum: float | None = None) -> float | int:
-        kinds = (int,) if integer else (int, float)
-        if isinstance(value, bool) or not isinstance(value, kinds):
-            self.fail(key, f"expected {'an integer' if integer else 'a number'}, got {value!r}")
-        if positive and value <= 0:
-            self.fail(key, f"must be positive, got {value!r}")
-        if minimum is not None and value < minimum:
-            self.fail(key, f"must be >= {minimum}, got {value!r}")
-        return value if integer else float(value)
-
-    def choice(self, value: Any, key: str, choices: tuple[str, ...]) -> str:
-        if value not in choices:
-            self.fail(key, f"expected one of {list(choices)}, got {value!r}")
+    def value(self, kind: Any, raw: Any, key: str, f: Field) -> Any:
+        if isinstance(kind, type) and issubclass(kind, _Node):
+            return self.node(kind, raw, key)
+        if typing.get_origin(kind) is dict:
+            return self.mapping(typing.get_args(kind)[1], raw, key, f)
+        value = self.scalar(kind, raw, key)
+        if value is not None:
+            for check in f.metadata["checks"]:
+                problem = check(value)
+                if problem:
+                    self.fail(key, problem)
         return value
 
-    def params(self, raw: Any) -> Params:
-        top = self.mapping(raw, "params", ("seed", "device", "datasets", "models", "supervise", "bootstrap",
-                                           "weights", "experiments", "evaluate"))
-        datasets_raw = top["datasets"]
-        if not isinstance(datasets_raw, Mapping) or not datasets_raw:
-            self.fail("datasets", f"expected a mapping of datasets among {list(DATASETS)}")
-        datasets = {}
-        for name, value in datasets_raw.items():
-            if name not in DATASETS:
-                self.fail(f"datasets.{name}", f"unknown dataset; valid datasets are {list(DATASETS)}")
-            datasets[name] = self.dataset(value, f"datasets.{name}")
-        weights = self.weights(top["weights"], "weights", partial=False)
-        experiments_raw = top["experiments"]
-        if not isinstance(experiments_raw, Mapping) or not experiments_raw:
-            self.fail("experiments", "expected a mapping of experiments")
-        experiments = {name: self.experiment(value, f"experiments.{name}", datasets)
-                       for name, value in experiments_raw.items()}
-        return Params(
-            seed=self.number(top["seed"], "seed", integer=True, minimum=0),
-            device=self.choice(top["device"], "device", DEVICES),
-            datasets=datasets,
-            models=self.models(top["models"]),
-            supervise=self.schedule(top["supervise"], "supervise"),
-            bootstrap=self.schedule(top["bootstrap"], "bootstrap"),
-            weights=LossWeights(**weights),
-            experiments=experiments,
-            evaluate=self.evaluate(top["evaluate"]),
-            path=self.origin,
-        )
+    def mapping(self, kind: Any, raw: Any, key: str, f: Field) -> dict[str, Any]:
+        if raw is None and not f.metadata["nonempty"]:
+            raw = {}
+        if not isinstance(raw, Mapping) or (f.metadata["nonempty"] and not raw):
+            self.fail(key, f"expected a {'non-empty ' if f.metadata['nonempty'] else ''}mapping "
+                           f"({f.metadata['doc']}), got {raw!r}")
+        if f.metadata["keys"]:
+            what, valid = f.metadata["keys"]
+            for name in raw:
+                if name not in valid:
+                    self.fail(_join(key, name), f"unknown {what}; valid {what}s are {list(valid)}")
+        return {str(name): self.value(kind, item, _join(key, name), f) for name, item in raw.items()}
 
-    def dataset(self, value: Any, key: str) -> DatasetConfig:
-        d = self.mapping(value, key, ("source", "root", "height", "width", "seed", "splits", "options"))
-        source = self.choice(d["source"], f"{key}.source", SOURCES)
-        if d["root"] is not None and not isinstance(d["root"], str):
-            self.fail(f"{key}.root", f"expected a path or null, got {d['root']!r}")
-        if source != "synthetic" and d["root"] is None:
-            self.fail(f"{key}.root", f"source {source!r} reads a real dataset: set root to its folder")
-        height = self.number(d["height"], f"{key}.height", integer=True, positive=True)
-        width = self.number(d["width"], f"{key}.width", integer=True, positive=True)
-        for side, size in (("height", height), ("width", width)):
-            if size % 32:
-                self.fail(f"{key}.{side}", f"must be a multiple of 32 (the networks downsample 32x), got {size}")
-        if not isinstance(d["splits"], Mapping) or not d["splits"]:
-            self.fail(f"{key}.splits", "expected a mapping of split name -> number of items")
-        splits = {str(name): self.number(count, f"{key}.splits.{name}", integer=True, positive=True)
-                  for name, count in d["splits"].items()}
-        options = d["options"] if d["options"] is not None else {}
-        if not isinstance(options, Mapping):
-            self.fail(f"{key}.options", f"expected a mapping, got {options!r}")
-        return DatasetConfig(source=source, root=d["root"], height=height, width=width,
-                             seed=self.number(d["seed"], f"{key}.seed", integer=True, minimum=0),
-                             splits=splits, options=dict(options))
+    def scalar(self, kind: Any, raw: Any, key: str) -> Any:
+        if kind is Any:
+            return raw
+        optional = typing.get_origin(kind) is not None  # `str | None`: null, or the other type
+        if optional:
+            if raw is None:
+                return None
+            (kind,) = [arg for arg in typing.get_args(kind) if arg is not NoneType]
+        accepted = (int, float) if kind is float else (kind,)
+        if isinstance(raw, bool) or not isinstance(raw, accepted):
+            self.fail(key, f"expected {_EXPECTED[kind]}{' or null' if optional else ''}, got {raw!r}")
+        if kind is float:
+            if not math.isfinite(raw):
+                self.fail(key, f"expected a finite number, got {raw!r}")
+            return float(raw)
+        return raw
 
-    def net(self, value: Any, key: str, optional: tuple[str, ...]) -> NetConfig:
-        d = self.mapping(value, key, ("width",), optional)
-        cfg = {"width": self.number(d["width"], f"{key}.width", positive=True)}
-        if "dropout" in optional:
-            dropout = self.number(d.get("dropout", 0.0), f"{key}.dropout", minimum=0.0)
-            if dropout >= 1:
-                self.fail(f"{key}.dropout", f"must be in [0, 1), got {dropout}")
-            cfg["dropout"] = dropout
-        if "output_scale" in optional:
-            cfg["output_scale"] = self.number(d.get("output_scale", 0.01), f"{key}.output_scale", positive=True)
-        init = d.get("init")
-        if init is not None:
-            if not isinstance(init, str):
-                self.fail(f"{key}.init", f"expected a path or null, got {init!r}")
-            cfg["init"] = init
-        return NetConfig(**cfg)
 
-    def models(self, value: Any) -> ModelsConfig:
-        d = self.mapping(value, "models", ("dispnet", "posenet", "adapnet"))
-        return ModelsConfig(dispnet=self.net(d["dispnet"], "models.dispnet", ("init",)),
-                            posenet=self.net(d["posenet"], "models.posenet", ("output_scale",)),
-                            adapnet=self.net(d["adapnet"], "models.adapnet", ("dropout", "init")))
-
-    def schedule(self, value: Any, key: str) -> ScheduleConfig:
-        names = tuple(f.name for f in fields(ScheduleConfig))
-        d = self.mapping(value, key, names)
-        scale_max = self.number(d["scale_max"], f"{key}.scale_max", minimum=1.0)
-        return ScheduleConfig(
-            steps=self.number(d["steps"], f"{key}.steps", integer=True, positive=True),
-            batch_size=self.number(d["batch_size"], f"{key}.batch_size", integer=True, positive=True),
-            lr=self.number(d["lr"], f"{key}.lr", positive=True),
-            scale_max=scale_max,
-            checkpoint_every=self.number(d["checkpoint_every"], f"{key}.checkpoint_every", integer=True,
-                                         positive=True),
-            log_every=self.number(d["log_every"], f"{key}.log_every", integer=True, positive=True),
-            workers=self.number(d["workers"], f"{key}.workers", integer=True, minimum=0),
-        )
-
-    def weights(self, value: Any, key: str, partial: bool) -> dict[str, float]:
-        names = tuple(f.name for f in fields(LossWeights))
-        d = self.mapping(value if value is not None else {}, key, () if partial else names,
-                         names if partial else ())
-        return {name: self.number(w, f"{key}.{name}", minimum=0.0) for name, w in d.items()}
-
-    def experiment(self, value: Any, key: str, datasets: dict[str, DatasetConfig]) -> ExperimentConfig:
-        d = self.mapping(value, key, ("supervised", "selfsup", "test", "weights"))
-        for role in ("supervised", "selfsup", "test"):
-            if d[role] not in datasets:
-                self.fail(f"{key}.{role}", f"names dataset {d[role]!r}, which is not under datasets "
-                                           f"(defined: {sorted(datasets)})")
-        return ExperimentConfig(supervised=d["supervised"], selfsup=d["selfsup"], test=d["test"],
-                                weights=self.weights(d["weights"], f"{key}.weights", partial=True))
-
-    def evaluate(self, value: Any) -> EvalConfig:
-        d = self.mapping(value, "evaluate", ("outdoor_depth", "indoor_depth", "ate_snippet", "figure_samples"))
-        caps = {}
-        for name in ("outdoor_depth", "indoor_depth"):
-            c = self.mapping(d[name], f"evaluate.{name}", ("min", "max"))
-            lo = self.number(c["min"], f"evaluate.{name}.min", positive=True)
-            hi = self.number(c["max"], f"evaluate.{name}.max", positive=True)
-            if hi <= lo:
-                self.fail(f"evaluate.{name}", f"max must exceed min, got {lo}..{hi}")
-            caps[name] = DepthCaps(lo, hi)
-        ate = self.number(d["ate_snippet"], "evaluate.ate_snippet", integer=True, minimum=3)
-        if ate % 2 == 0:
-            self.fail("evaluate.ate_snippet", f"must be odd (chained 3-frame windows), got {ate}")
-        return EvalConfig(outdoor_depth=caps["outdoor_depth"], indoor_depth=caps["indoor_depth"],
-                          ate_snippet=ate,
-                          figure_samples=self.number(d["figure_samples"], "evaluate.figure_samples",
-                                                     integer=True, positive=True))
+def _join(key: str, name: Any) -> str:
+    """The dotted key of `name` under `key` ("" is the top level, or the node itself as a name)."""
+    return f"{key}.{name}" if key and name != "" else str(key or name)

@@ -1,12 +1,14 @@
 """The three networks of paper §III-A, built, saved and loaded by name.
 
-arch "dispnet" -> DispNet(width), "posenet" -> PoseNet(width, num_source), "adapnet" -> AdapNetPP(num_classes,
-width, dropout). Width rule for every layer: channels = max(4, floor(c * width + 0.5)); the 1- and C-channel
+arch "dispnet" -> DispNet(width), "posenet" -> PoseNet(width, num_source, output_scale), "adapnet" ->
+AdapNetPP(num_classes, width, dropout); the params among these default as bss.config's DispNetConfig, PoseNetConfig
+and AdapNetConfig say. Width rule for every layer: channels = max(4, floor(c * width + 0.5)); the 1- and C-channel
 output heads are never scaled. Checkpoints are {"arch", "cfg", "state_dict", "extra"} files read with
 `torch.load(weights_only=True)`.
 """
 from __future__ import annotations
 
+import inspect
 import os
 from pathlib import Path
 from typing import Any
@@ -14,6 +16,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from bss.config import AdapNetConfig, DispNetConfig, PoseNetConfig, param_fields
 from bss.io import atomic_write
 from bss.nets.adapnet import AdapNetPP
 from bss.nets.dispnet import DepthOutput, DispNet
@@ -23,14 +26,17 @@ __all__ = ["AdapNetPP", "CheckpointError", "DepthOutput", "DispNet", "PoseNet", 
            "load_model", "preferred_memory_format", "save_model", "to_device"]
 
 ARCHS: dict[str, type[nn.Module]] = {"dispnet": DispNet, "posenet": PoseNet, "adapnet": AdapNetPP}
+# Each network's params (models.<arch> in params.yaml); its constructor takes its defaults from there.
+CONFIGS = {"dispnet": DispNetConfig, "posenet": PoseNetConfig, "adapnet": AdapNetConfig}
 # Constructor keys that change the tensors' shapes (or, for output_scale, their meaning): a checkpoint must
 # agree with the caller on these.
 STRUCTURAL = {"dispnet": ("width",), "posenet": ("width", "num_source", "output_scale"),
               "adapnet": ("num_classes", "width")}
-OPTIONS = {"dispnet": ("width",), "posenet": ("width", "num_source", "output_scale"),
-           "adapnet": ("num_classes", "width", "dropout")}
-DEFAULTS = {"dispnet": {"width": 1.0}, "posenet": {"width": 1.0, "num_source": 2, "output_scale": 0.01},
-            "adapnet": {"width": 1.0, "dropout": 0.5}}
+# Constructor keys and defaults, read off the constructors: the params (but init, which is not the network's)
+# and the keys the data fixes (adapnet's num_classes, posenet's num_source).
+OPTIONS = {arch: tuple(inspect.signature(cls).parameters) for arch, cls in ARCHS.items()}
+DEFAULTS = {arch: {name: p.default for name, p in inspect.signature(cls).parameters.items() if p.default is not p.empty}
+            for arch, cls in ARCHS.items()}
 RESNET_PREFIXES = ("conv1.", "bn1.", "layer1.", "layer2.", "layer3.", "layer4.")
 
 
@@ -62,11 +68,12 @@ def build_model(arch: str, **cfg: Any) -> nn.Module:
     """
     _check_arch(arch)
     cfg = {k: v for k, v in cfg.items() if v is not None}
-    init = cfg.pop("init", None) if arch in ("dispnet", "adapnet") else None
+    takes_init = "init" in {f.name for f in param_fields(CONFIGS[arch])}
+    init = cfg.pop("init", None) if takes_init else None
     unknown = sorted(set(cfg) - set(OPTIONS[arch]))
     if unknown:
         raise ValueError(f"{arch}: unknown config keys {unknown}; valid keys: {list(OPTIONS[arch])}"
-                         + (" and init" if arch != "posenet" else ""))
+                         + (" and init" if takes_init else ""))
     model = ARCHS[arch](**cfg)
     if init is not None:
         init_from_resnet(model, init)

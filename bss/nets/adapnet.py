@@ -25,6 +25,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from bss.config import AdapNetConfig
 from bss.nets.dispnet import check_image, scale_channels
 
 LAYERS = (3, 4, 6, 3)
@@ -173,7 +174,8 @@ class AdapNetPP(nn.Module):
         [(B, C, H, W), (B, C, H/4, W/4), (B, C, H/8, W/8)]; weights for their losses: `LOSS_WEIGHTS`.
     """
 
-    def __init__(self, num_classes: int, width: float = 1.0, dropout: float = 0.5):
+    def __init__(self, num_classes: int, width: float = AdapNetConfig.width,
+                 dropout: float = AdapNetConfig.dropout):
         super().__init__()
         if num_classes < 1:
             raise ValueError(f"num_classes: expected >= 1, got {num_classes}")

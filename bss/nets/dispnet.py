@@ -18,6 +18,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from bss.config import DispNetConfig
+
 ENCODER_CHANNELS = (32, 64, 128, 256, 512, 512, 512)
 ENCODER_KERNELS = (7, 5, 3, 3, 3, 3, 3)
 DECODER_CHANNELS = (512, 512, 256, 128, 64, 32, 16)
@@ -82,7 +84,7 @@ class DispNet(nn.Module):
     forward(img): img (B, 3, H, W) float in [0, 1], H and W multiples of 16 -> DepthOutput.
     """
 
-    def __init__(self, width: float = 1.0):
+    def __init__(self, width: float = DispNetConfig.width):
         super().__init__()
         if width <= 0:
             raise ValueError(f"width: expected a positive multiplier, got {width}")

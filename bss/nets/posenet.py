@@ -10,11 +10,11 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from bss.config import PoseNetConfig
 from bss.nets.dispnet import check_image, scale_channels
 
 CHANNELS = (16, 32, 64, 128, 256, 256, 256)
 KERNELS = (7, 5, 3, 3, 3, 3, 3)
-POSE_SCALE = 0.01  # SfMLearner's default output scale: keeps the raw outputs small at initialisation
 
 
 class PoseNet(nn.Module):
@@ -23,12 +23,14 @@ class PoseNet(nn.Module):
     Args:
         width: channel multiplier (1.0 = SfMLearner's pose net without the mask branch, 1.59M parameters).
         num_source: source frames per snippet; the centre frame (index T // 2) is the target.
+        output_scale: factor on the raw outputs (SfMLearner's 0.01 keeps them small at initialisation).
 
     forward(frames): frames (B, T, 3, H, W) in [0, 1] -> (B, T - 1, 6) = (tx, ty, tz, rx, ry, rz) of
     T_{centre->source} for the sources in snippet order (SfMLearner's Euler convention, see bss.geometry).
     """
 
-    def __init__(self, width: float = 1.0, num_source: int = 2, output_scale: float = POSE_SCALE):
+    def __init__(self, width: float = PoseNetConfig.width, num_source: int = 2,
+                 output_scale: float = PoseNetConfig.output_scale):
         super().__init__()
         if output_scale <= 0:
             raise ValueError(f"output_scale: expected a positive factor, got {output_scale}")
