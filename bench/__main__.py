@@ -69,7 +69,10 @@ def summary(r: dict) -> str:
                  f"{vs['reference_seconds'] * 1e3:.1f} ms per snippet batch ({vs['speedup']:.2f}x)")
     lines.append(f"renderer: {r['render']['fps']:.1f} frames/s at 416x128 (slowest world; CPU-time rate {r['render']['cpu_fps']:.1f})")
     ev = r["evaluation"]
-    lines.append(f"evaluation: IoU {ev['iou_images_per_second']:.0f} img/s, depth {ev['depth_images_per_second']:.0f} img/s")
+    lines.append(f"evaluation: class IoU {ev['iou_ms_per_image']:.1f} ms per {ev['iou_resolution']} image on one "
+                 f"thread vs cityscapesscripts' numpy path {ev['cityscapes_ms_per_image']:.1f} ms "
+                 f"({ev['iou_speedup_vs_cityscapes']:.2f}x; {ev['iou_ms_per_image_default_threads']:.1f} ms on "
+                 f"{ev['threads']} threads); depth {ev['depth_images_per_second']:.0f} img/s")
     lines.append(f"written to {OUT}")
     return "\n".join(lines)
 

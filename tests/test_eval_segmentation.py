@@ -1,4 +1,5 @@
-"""Class IoU: known values on small hand-computed label maps (void, absent classes, sun2sn mapping)."""
+"""Class IoU: known values on small hand-computed label maps (void, absent classes, sun2sn mapping), and the
+bincount confusion matrix against the boolean-gather one it replaced, on random labels with void."""
 import numpy as np
 import pytest
 import torch
@@ -12,6 +13,48 @@ V = VOID
 
 def t(rows):
     return torch.tensor([rows], dtype=torch.long)
+
+
+def _gather_confusion_matrix(pred, gt, num_classes):
+    """The implementation the bincount one replaced: gather the non-void pixels, then count gt * (C+1) + pred."""
+    keep = gt != VOID
+    index = gt[keep].long() * (num_classes + 1) + pred[keep].long()
+    return torch.bincount(index, minlength=num_classes * (num_classes + 1)).reshape(num_classes, num_classes + 1)
+
+
+def _random_labels(shape, num_classes, void_share, seed, device):
+    gen = torch.Generator().manual_seed(seed)
+    gt = torch.randint(0, num_classes, shape, generator=gen)
+    gt[torch.rand(shape, generator=gen) < void_share] = VOID
+    pred = torch.randint(0, num_classes + 1, shape, generator=gen)  # C = "other" included
+    return pred.to(device), gt.to(device)
+
+
+@pytest.mark.parametrize("num_classes,shape,void_share", [(3, (1, 5, 7), 0.3), (11, (2, 64, 128), 0.2),
+                                                           (20, (3, 48, 40), 0.0), (20, (1, 9, 9), 1.0)])
+def test_confusion_matrix_equals_the_boolean_gather_on_random_labels(num_classes, shape, void_share, device):
+    pred, gt = _random_labels(shape, num_classes, void_share, seed=num_classes, device=device)
+    cm = confusion_matrix(pred, gt, num_classes)
+    assert cm.shape == (num_classes, num_classes + 1) and cm.dtype == torch.long and cm.device == pred.device
+    assert torch.equal(cm, _gather_confusion_matrix(pred, gt, num_classes))
+    assert int(cm.sum()) == int((gt != VOID).sum())
+
+
+def test_meter_equals_the_plain_lookups_and_gather_on_random_labels(device):
+    spec = eval_spec("sun", "sn")  # a many-to-few mapping with "other" predictions and voided gt classes
+    pred = torch.randint(0, len(SUNRGBD_37), (2, 30, 40), generator=torch.Generator().manual_seed(1))
+    _, gt = _random_labels((2, 30, 40), len(SCANNET_20), 0.2, seed=2, device="cpu")
+    meter = SegmentationMeter(spec, device=device)
+    meter.update(pred, gt)
+    gt_lut = torch.full((256,), VOID, dtype=torch.long)
+    gt_lut[: spec.num_classes] = torch.as_tensor(spec.gt_lut)
+    expected = _gather_confusion_matrix(torch.as_tensor(spec.pred_lut)[pred], gt_lut[gt], spec.num_classes)
+    assert torch.equal(meter.cm.cpu(), expected)
+
+
+def test_confusion_matrix_of_nothing_is_zero():
+    empty = torch.zeros(0, 4, 4, dtype=torch.long)
+    assert torch.equal(confusion_matrix(empty, empty, 3), torch.zeros(3, 4, dtype=torch.long))
 
 
 def test_confusion_matrix_ignores_void_and_counts_by_hand():
@@ -73,24 +116,32 @@ def test_unknown_mapping_and_bad_shapes_raise():
         eval_spec("cs", "sn")
     with pytest.raises(ValueError, match=r"\(B, H, W\)"):
         confusion_matrix(torch.zeros(1, 2, 2, dtype=torch.long), torch.zeros(1, 2, 3, dtype=torch.long), 3)
-    with pytest.raises(ValueError, match="gt holds labels"):
-        confusion_matrix(t([[0]]), t([[7]]), 3)
-    with pytest.raises(ValueError, match="gt holds labels"):
-        SegmentationMeter(eval_spec("cs", "cs")).update(t([[0]]), t([[11]]))
+    for bad_gt in (3, 7, 254, 256, -1):  # neither a class 0..2 nor void: an error, never silently dropped
+        with pytest.raises(ValueError, match=rf"gt holds labels outside 0..2 and 255 \(void\), e.g. {bad_gt}$"):
+            confusion_matrix(t([[0, 1]]), t([[V, bad_gt]]), 3)
+    for bad_pred in (4, -1):
+        with pytest.raises(ValueError, match=rf"pred holds indices outside 0..3, e.g. {bad_pred}"):
+            confusion_matrix(t([[0, bad_pred]]), t([[0, V]]), 3)  # checked under void pixels too
+    meter = SegmentationMeter(eval_spec("cs", "cs"))
+    for bad_gt in (11, 300, -2):
+        with pytest.raises(ValueError, match=rf"gt holds labels outside 0..10 and 255 \(void\), e.g. {bad_gt}"):
+            meter.update(t([[0, 0]]), t([[V, bad_gt]]))
+    with pytest.raises(ValueError, match="pred holds indices outside 0..10, e.g. 11"):
+        meter.update(t([[11]]), t([[0]]))
 
 
 def test_class_slug():
     assert class_slug("shower curtain") == "shower_curtain"
 
 
-@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
-def test_cuda_matches_cpu():
+def test_meter_on_device_matches_cpu(device):
     gen = torch.Generator().manual_seed(0)
     gt = torch.randint(0, 11, (2, 16, 16), generator=gen)
     gt[0, :4] = VOID
     pred = torch.randint(0, 11, (2, 16, 16), generator=gen)
     cpu = SegmentationMeter(eval_spec("cs", "k"))
-    cuda = SegmentationMeter(eval_spec("cs", "k"), device="cuda")
+    on_device = SegmentationMeter(eval_spec("cs", "k"), device=device)
     cpu.update(pred, gt)
-    cuda.update(pred.cuda(), gt.cuda())
-    assert torch.equal(cpu.cm, cuda.cm.cpu())
+    on_device.update(pred.to(device), gt.to(device))
+    assert on_device.cm.device.type == device.type
+    assert torch.equal(cpu.cm, on_device.cm.cpu())

@@ -69,32 +69,42 @@ def eval_spec(model_dataset: str, test_dataset: str) -> SegEvalSpec:
                      f"{test_dataset!r} ({len(test_classes)} classes)")
 
 
+def pair_counts(pred: torch.Tensor, gt: torch.Tensor, num_classes: int, num_pred: int) -> torch.Tensor:
+    """Pixel counts of every (gt label, prediction) pair: (VOID + 1, num_pred) long, row VOID = void pixels.
+
+    pred: (B, H, W) integer in [0, num_pred - 1] at every pixel, void ones included; gt: (B, H, W) integer in
+    [0, num_classes - 1] or VOID. Raises ValueError naming an offending value otherwise. Runs on pred's device.
+    """
+    if pred.shape != gt.shape or pred.dim() != 3:
+        raise ValueError(f"pred and gt must both be (B, H, W); got {tuple(pred.shape)} and {tuple(gt.shape)}")
+    if gt.numel() == 0:
+        return torch.zeros(VOID + 1, num_pred, dtype=torch.long, device=pred.device)
+    # One host sync for the four bounds; they also keep the flat index below inside its VOID + 1 rows.
+    bounds = torch.stack([v.long() for v in (*torch.aminmax(gt), *torch.aminmax(pred))])
+    gt_lo, gt_hi, pred_lo, pred_hi = bounds.tolist()
+    gt_error = f"gt holds labels outside 0..{num_classes - 1} and {VOID} (void), e.g. "
+    if gt_lo < 0 or gt_hi > VOID:
+        raise ValueError(gt_error + str(gt_lo if gt_lo < 0 else gt_hi))
+    if pred_lo < 0 or pred_hi >= num_pred:
+        raise ValueError(f"pred holds indices outside 0..{num_pred - 1}, e.g. {pred_lo if pred_lo < 0 else pred_hi}")
+    # Every pixel, void included, counts at gt * num_pred + pred: one add and one bincount, in int32 (the
+    # bounds above keep it small) to halve the memory traffic. A boolean gather of the non-void pixels instead
+    # (a nonzero pass and two copies) took most of the time.
+    index = torch.add(pred.to(torch.int32), gt.to(torch.int32), alpha=num_pred).flatten()
+    counts = torch.bincount(index, minlength=(VOID + 1) * num_pred).reshape(VOID + 1, num_pred)
+    stray = counts[num_classes:VOID].sum(dim=1).nonzero()  # labels num_classes..VOID-1: neither class nor void
+    if len(stray):
+        raise ValueError(gt_error + str(num_classes + int(stray[0])))
+    return counts
+
+
 def confusion_matrix(pred: torch.Tensor, gt: torch.Tensor, num_classes: int) -> torch.Tensor:
     """Confusion counts (C, C+1): rows ground truth 0..C-1, columns prediction 0..C (C = "other").
 
     pred: (B, H, W) integer in [0, C] at every pixel, void ones included; gt: (B, H, W) integer in [0, C-1] or
     VOID (ignored). Runs on pred's device.
     """
-    if pred.shape != gt.shape or pred.dim() != 3:
-        raise ValueError(f"pred and gt must both be (B, H, W); got {tuple(pred.shape)} and {tuple(gt.shape)}")
-    stride = num_classes + 1
-    if gt.numel() == 0:
-        return torch.zeros(num_classes, stride, dtype=torch.long, device=pred.device)
-    gt, pred = gt.long(), pred.long()
-    # One host sync for all four bounds. They also keep the flat index below inside its VOID + 1 rows.
-    gt_lo, gt_hi, pred_lo, pred_hi = torch.stack([*torch.aminmax(gt), *torch.aminmax(pred)]).tolist()
-    gt_error = f"gt holds labels outside 0..{num_classes - 1} and {VOID} (void)"
-    if gt_lo < 0 or gt_hi > VOID:
-        raise ValueError(gt_error)
-    if pred_lo < 0 or pred_hi > num_classes:
-        raise ValueError(f"pred holds indices outside 0..{num_classes} ({num_classes} = other)")
-    # Every pixel, void included, counts at gt * (C+1) + pred: void pixels fill row VOID, which is dropped.
-    # A boolean gather of the non-void pixels instead (a nonzero pass and two copies) took 2/3 of the time.
-    counts = torch.bincount(torch.add(pred, gt, alpha=stride).flatten(), minlength=(VOID + 1) * stride)
-    counts = counts.reshape(VOID + 1, stride)
-    if counts[num_classes:VOID].any():  # labels C..VOID-1: neither a class nor void
-        raise ValueError(gt_error)
-    return counts[:num_classes]
+    return pair_counts(pred, gt, num_classes, num_classes + 1)[:num_classes]
 
 
 @dataclass
@@ -162,6 +172,10 @@ class SegmentationMeter:
         gt_lut[: spec.num_classes] = spec.gt_lut
         gt_lut[VOID] = VOID
         self._gt_lut = torch.as_tensor(gt_lut, device=device)
+        # Test labels that are evaluated, and the confusion-matrix row each one adds to.
+        evaluated = np.flatnonzero(spec.gt_lut != VOID)
+        self._evaluated_labels = torch.as_tensor(evaluated, device=device)
+        self._evaluated_rows = torch.as_tensor(spec.gt_lut[evaluated], device=device)
         self.cm = torch.zeros(spec.num_classes, spec.num_classes + 1, dtype=torch.long, device=device)
 
     def map_pred(self, pred: torch.Tensor) -> torch.Tensor:
@@ -184,7 +198,10 @@ class SegmentationMeter:
     def update(self, pred: torch.Tensor, gt: torch.Tensor) -> None:
         """pred: (B, H, W) model class indices; gt: (B, H, W) test labels with VOID."""
         pred, gt = pred.to(self.cm.device), gt.to(self.cm.device)
-        self.cm += confusion_matrix(self.map_pred(pred), self.map_gt(gt), self.spec.num_classes)
+        # The class mappings act on the small table of (label, model class) counts, not on every pixel.
+        counts = pair_counts(pred, gt, self.spec.num_classes, len(self._pred_lut))
+        by_test_class = counts.new_zeros(VOID + 1, self.spec.num_classes + 1).index_add_(1, self._pred_lut, counts)
+        self.cm.index_add_(0, self._evaluated_rows, by_test_class[self._evaluated_labels])
 
     def result(self) -> SegmentationResult:
         return iou_from_confusion(self.cm, self.spec.class_names, self.spec.evaluated)
