@@ -1,10 +1,17 @@
 """bss.config: loading, weight inheritance, and one clear error per bad input."""
 import copy
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 import yaml
 
+from bss import config
 from bss.config import ConfigError, LossWeights, load_params, parse_params
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -121,3 +128,101 @@ def test_paper_profile_options_are_the_ones_its_real_adapters_take():
         module = adapters[cfg.source]
         options = check_options(name, cfg.source, cfg.options, module.DEFAULTS)
         assert set(options) >= set(cfg.options), name
+
+
+# --- reading the file as DVC does (issue 15) -----------------------------------------------------------------
+
+def _with_bootstrap(tmp_path, key: str, text: str) -> Path:
+    """params.yaml with bootstrap.<key> typed as `text`, the way a user (or `dvc exp run -S`) writes it."""
+    head, marker, tail = (ROOT / "params.yaml").read_text().partition("\nbootstrap:")
+    tail, n = re.subn(rf"(?m)^(  {key}:) [^ #\n]+", rf"\g<1> {text}", tail, count=1)
+    assert n == 1, key
+    path = tmp_path / "params.yaml"
+    path.write_text(head + marker + tail)
+    return path
+
+
+@pytest.mark.parametrize("text,value", [("1e-4", 1e-4), ("2e-05", 2e-05), ("1E3", 1000.0), (".5", 0.5),
+                                        ("5e+1", 50.0), ("1.", 1.0), ("3", 3.0), ("0.00005", 5e-05)])
+def test_a_float_in_any_spelling_is_a_float(tmp_path, text, value):
+    lr = load_params(_with_bootstrap(tmp_path, "lr", text)).bootstrap.lr
+    assert lr == value and type(lr) is float
+
+
+def test_a_negative_exponent_float_is_read_as_a_number(tmp_path):
+    # Read as -0.0015, not as the string '-1.5e-3': the message is about its sign.
+    with pytest.raises(ConfigError, match=r"bootstrap\.lr: must be positive, got -0\.0015"):
+        load_params(_with_bootstrap(tmp_path, "lr", "-1.5e-3"))
+
+
+def test_numbers_read_as_dvc_reads_them():
+    """Same numbers as ruamel.yaml's safe loader, which DVC reads params with (`dvc params diff`, `exp show`)."""
+    ruamel = pytest.importorskip("ruamel.yaml")
+    texts = ["1e-4", "2e-05", "1E3", ".5", "-1.5e-3", "+1.5E+3", "1.", "0.001", "10", "-3", "012", "0o12",
+             "0x1F", "0b101", "1_000", "1_0.5", "1:30", "-.inf", ".inf", "abc", "1e", "null"]
+    reader = ruamel.YAML(typ="safe", pure=True)
+    for text in texts:
+        ours = yaml.load(f"x: {text}", Loader=lambda stream: config._ParamsLoader(stream, "t.yaml"))["x"]
+        theirs = reader.load(f"x: {text}")["x"]
+        assert (ours, type(ours)) == (theirs, type(theirs)), text
+
+
+def test_what_dvc_exp_run_set_param_writes_is_accepted(tmp_path):
+    hydra = pytest.importorskip("dvc.utils.hydra")
+    path = tmp_path / "params.yaml"
+    shutil.copy(ROOT / "params.yaml", path)
+    hydra.apply_overrides(str(path), ["bootstrap.lr=2e-05", "supervise.scale_max=1.5"])  # `dvc exp run -S` does
+    assert re.search(r"(?m)^  lr: 2e-05 ", path.read_text())
+    params = load_params(path)
+    assert params.bootstrap.lr == 2e-05 and params.supervise.scale_max == 1.5
+
+
+@pytest.mark.parametrize("key,text", [("lr", ".nan"), ("scale_max", ".nan"), ("scale_max", ".inf"),
+                                      ("lr", ".inf"), ("lr", "-.inf"), ("lr", "1e400")])
+def test_non_finite_numbers_are_refused_by_key(tmp_path, key, text):
+    with pytest.raises(ConfigError, match=rf"params.yaml: bootstrap\.{key}: expected a finite number, got"):
+        load_params(_with_bootstrap(tmp_path, key, text))
+
+
+def test_a_key_written_twice_names_it_and_both_lines(tmp_path):
+    lines = (ROOT / "params.yaml").read_text().splitlines()
+    start = lines.index(next(line for line in lines if line.startswith("bootstrap:")))
+    lr = next(i for i in range(start, len(lines)) if lines[i].startswith("  lr:"))
+    lines.insert(lr + 2, "  lr: 0.001")  # two lines below the first
+    path = tmp_path / "params.yaml"
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(ConfigError) as info:
+        load_params(path)
+    assert str(info.value) == (f"{path}: bootstrap.lr: written twice in one mapping, on lines {lr + 1} and "
+                               f"{lr + 3}; keep one")
+
+
+def test_a_key_written_twice_in_a_flow_mapping_or_at_the_top(tmp_path):
+    text = (ROOT / "params.yaml").read_text()
+    path = tmp_path / "params.yaml"
+    path.write_text(text.replace("{width: 0.25, init: null}", "{width: 0.25, init: null, width: 0.5}"))
+    line = next(i for i, row in enumerate(text.splitlines(), 1) if row.startswith("  dispnet:"))
+    with pytest.raises(ConfigError, match=rf"models\.dispnet\.width: written twice in one mapping, on lines {line} "
+                                          rf"and {line};"):
+        load_params(path)
+    path.write_text(text + "seed: 1\n")
+    seed = next(i for i, row in enumerate(text.splitlines(), 1) if row.startswith("seed:"))
+    with pytest.raises(ConfigError, match=rf": seed: written twice in one mapping, on lines {seed} and "
+                                          rf"{len(text.splitlines()) + 1};"):
+        load_params(path)
+
+
+# --- recording what a stage reads ------------------------------------------------------------------------------
+
+def test_reads_are_recorded_by_dotted_key(tmp_path):
+    """BSS_RECORD_PARAMS: each process dumps the keys it read (tests/test_pipeline_dvc.py holds them to dvc.yaml)."""
+    script = ("from bss.config import load_params\n"
+              "p = load_params('params.yaml')\n"
+              "p.bootstrap.lr; p.models.adapnet.dropout; p.datasets['k'].splits['test']\n"
+              "p.resolved_weights('cs2k', only=('photometric', 'smoothness'))\n")
+    env = {**os.environ, "BSS_RECORD_PARAMS": str(tmp_path / "rec")}
+    subprocess.run([sys.executable, "-c", script], cwd=ROOT, env=env, check=True)
+    (dump,) = (tmp_path / "rec").glob("*.json")
+    assert json.loads(dump.read_text())["keys"] == [
+        "bootstrap.lr", "datasets.k.splits.test", "experiments.cs2k.weights.smoothness", "models.adapnet.dropout",
+        "weights.photometric"]
