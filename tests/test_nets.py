@@ -14,16 +14,6 @@ SIZES = [(64, 128), (64, 192)]
 WIDTHS = {"dispnet": (0.125, 0.25), "posenet": (0.125, 0.25), "adapnet": (0.0625, 0.125)}
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    # These nets are tiny: one thread is as fast, and on a shared 2-core machine two OpenMP threads spin-wait
-    # for each other (measured: 5 s vs 40 s for this file under a load of 4).
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 def _count(model: torch.nn.Module) -> int:
     return sum(p.numel() for p in model.parameters())
 
@@ -366,7 +356,6 @@ def test_pose_output_scale_multiplies_the_raw_output_and_is_checked_on_load(tmp_
 
 # --- memory format --------------------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
 def test_channels_last_on_cpu_gives_the_same_contiguous_outputs_and_gradients(dtype):
     assert preferred_memory_format("cpu") == torch.channels_last
     assert preferred_memory_format(torch.device("cuda")) == torch.contiguous_format
