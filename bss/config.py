@@ -135,11 +135,6 @@ def param_fields(cls: type) -> list[Field]:
     return [f for f in fields(cls) if "doc" in f.metadata]
 
 
-def defaults(cls: type) -> dict[str, Any]:
-    """The params of `cls` that have a default, with it (the networks' options: bss.nets reads them here)."""
-    return {f.name: f.default for f in param_fields(cls) if f.default is not MISSING}
-
-
 def positive(value) -> str | None:
     return None if value > 0 else f"must be positive, got {value!r}"
 

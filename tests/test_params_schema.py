@@ -2,13 +2,14 @@
 every schema field is documented in params.yaml, and the networks' defaults are their config classes'."""
 import re
 import typing
+from dataclasses import MISSING
 from pathlib import Path
 
 import pytest
 import yaml
 
 from bss import nets
-from bss.config import ModelsConfig, Params, as_mapping, defaults, load_params, param_fields, read_yaml
+from bss.config import ModelsConfig, Params, as_mapping, load_params, param_fields, read_yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 PROFILES = ["params.yaml", *sorted(f"profiles/{p.name}" for p in (ROOT / "profiles").glob("*.yaml"))]
@@ -100,7 +101,8 @@ def test_the_documentation_check_sees_a_missing_comment():
 def test_each_network_takes_its_defaults_and_options_from_its_config_class():
     assert set(nets.CONFIGS) == {f.name for f in param_fields(ModelsConfig)} == set(nets.ARCHS)
     for arch, cfg in nets.CONFIGS.items():
-        network_params = {name: value for name, value in defaults(cfg).items() if name != "init"}
+        network_params = {f.name: f.default for f in param_fields(cfg) if f.name != "init"}
+        assert MISSING not in network_params.values(), f"{arch}: the network needs a default for each of its params"
         assert set(network_params) <= set(nets.OPTIONS[arch]), arch
         assert {k: v for k, v in nets.DEFAULTS[arch].items() if k in network_params} == network_params, arch
     assert nets.DEFAULTS["adapnet"]["dropout"] == 0.5  # was 0.0 in the parser, 0.5 in AdapNetPP
