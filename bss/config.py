@@ -169,9 +169,10 @@ class LossWeights(_Node):
     ssim: float = param("L_SSIM: outlier-weighted 1 - SSIM between target and warped source", at_least(0.0))
     semantic_consistency: float = param("L_sc: L1 between target and warped source segmentation",
                                         at_least(0.0))
-    smoothness: float = param("L_sm: edge-aware smoothness of the mean-normalised depth", at_least(0.0))
+    smoothness: float = param("L_sm: edge-aware smoothness of the mean-normalised inverse depth",
+                                at_least(0.0))
     outlier: float = param("L_om: -log of the outlier mask, pulling it towards all-inliers", at_least(0.0))
-    depth_prior: float = param("L_D: L1 from the frozen stage-1 depth (the teacher)", at_least(0.0))
+    depth_prior: float = param("L_D: L1 from the frozen stage-1 inverse depth (the teacher)", at_least(0.0))
     semantic_prior: float = param("L_S: L1 from the frozen stage-1 segmentation (the teacher)", at_least(0.0))
 
     def as_dict(self) -> dict[str, float]:
@@ -216,7 +217,7 @@ class PoseNetConfig(_Node):
 @dataclass(frozen=True, kw_only=True)
 class AdapNetConfig(_Node):
     width: float = param("channel multiplier; 1.0 = the published AdapNet++", positive, default=1.0)
-    # The public code uses 0.7 at the published size; the small default networks learn less with it.
+    # The public AdapNet++ code uses 0.7.
     dropout: float = param("drop probability on res5c's residual branch in stage 1", probability, default=0.5)
     init: str | None = param("local torchvision-format ResNet-50 state dict to start the backbone from, or null",
                              default=None)
