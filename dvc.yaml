@@ -89,13 +89,13 @@ stages:
   selfsup_k:
     cmd: python -m stages.selfsup --exp cs2k --data data/prepared/k --out models/selfsup_k --live reports/live/selfsup_k --curves reports/figures/training/selfsup_k.png
     deps: [stages/selfsup.py, stages/training_cli.py, stages/cli.py, bss/train, bss/nets, bss/losses.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, data/prepared/k]
-    params: [seed, device, models.dispnet, models.posenet, bootstrap, weights.photometric, weights.ssim, experiments.cs2k.weights.smoothness, experiments.cs2k.weights.outlier]
+    params: [seed, device, models.dispnet, models.posenet, selfsup, weights.photometric, weights.ssim, experiments.cs2k.weights.smoothness, experiments.cs2k.weights.outlier]
     outs: [models/selfsup_k, reports/live/selfsup_k: {cache: false},
            reports/figures/training/selfsup_k.png: {cache: false}]
   selfsup_sn:
     cmd: python -m stages.selfsup --exp sn2sn --data data/prepared/sn --out models/selfsup_sn --live reports/live/selfsup_sn --curves reports/figures/training/selfsup_sn.png
     deps: [stages/selfsup.py, stages/training_cli.py, stages/cli.py, bss/train, bss/nets, bss/losses.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, data/prepared/sn]
-    params: [seed, device, models.dispnet, models.posenet, bootstrap, weights.photometric, weights.ssim, weights.smoothness, weights.outlier]
+    params: [seed, device, models.dispnet, models.posenet, selfsup, weights.photometric, weights.ssim, weights.smoothness, weights.outlier]
     outs: [models/selfsup_sn, reports/live/selfsup_sn: {cache: false},
            reports/figures/training/selfsup_sn.png: {cache: false}]
 

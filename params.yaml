@@ -50,8 +50,9 @@ models:            # width: channel multiplier, 1.0 is the published architectur
   # or null (the default trains from scratch; nothing is ever downloaded).
   dispnet: {width: 0.25, init: null}
   # output_scale: factor on the pose net's raw outputs. SfMLearner's 0.01 (profiles/paper.yaml) suits its long
-  # schedule; this short one must reach metric motion (the supervised depth is metric) in a few hundred steps.
-  posenet: {width: 0.25, output_scale: 0.1}
+  # schedule; this short one must reach metric motion (~0.8 m per frame outdoors) within the 150-step warm-up:
+  # at pose_lr 1e-3 the translation after 150 steps was 0.11 m at scale 1 and 0.41 m at scale 5.
+  posenet: {width: 0.25, output_scale: 5.0}
   # dropout: drop probability on AdapNet++'s res5c residual branch in stage 1 (stage 2 turns it off, paper §III-C);
   # init: as dispnet's, for AdapNet++'s whole ResNet-50 backbone (needs width 1.0).
   adapnet: {width: 0.125, dropout: 0.5, init: null}
@@ -67,10 +68,24 @@ supervise:         # stage 1: depth (L1 on inverse depth) + segmentation (cross-
   # from the training step (measured: 1 thread 0.54 s, 2 threads 0.32 s per bootstrapped step).
   workers: 0
 
-bootstrap:         # stage 2 (and the self-supervised-only ablation, same hyper-parameters)
+bootstrap:         # stage 2: the student fine-tunes the supervised nets beside a fresh ego-motion net
   steps: 300
   batch_size: 4
-  lr: 0.00005      # the student fine-tunes supervised nets: vid2depth's 2e-4 (from scratch) drifted its depth more
+  lr: 0.00005      # depth and segmentation: vid2depth's 2e-4 (from scratch) drifted the student's depth more
+  # The fresh pose net: its own Adam rate, and first alone against the frozen teacher's depth (mask at 1), so
+  # that it reaches metric motion before the student's depth depends on it (docs/training.md, "Stage 2").
+  pose_lr: 0.001         # the pose net's own Adam rate
+  pose_warmup_steps: 150 # steps of pose net alone before all three train
+  scale_max: 1.15
+  checkpoint_every: 200
+  log_every: 10
+  workers: 0
+
+selfsup:           # the Table III ablation: depth and ego-motion from scratch, on the bootstrapped run's snippets
+  steps: 300
+  batch_size: 4
+  lr: 0.001        # depth from scratch: far above the student's fine-tuning rate
+  pose_lr: 0.001   # the pose net's own Adam rate
   scale_max: 1.15
   checkpoint_every: 200
   log_every: 10

@@ -247,9 +247,20 @@ class ScheduleConfig(_Node):
 
 
 @dataclass(frozen=True, kw_only=True)
-class BootstrapConfig(ScheduleConfig):
-    """Stage 2's schedule (and the self-supervised-only ablation's): a field added here is a `bootstrap.` param
-    that `supervise` does not have."""
+class PoseScheduleConfig(ScheduleConfig):
+    """The schedule of a stage that trains a fresh ego-motion net (`selfsup`; `bootstrap` adds a warm-up)."""
+
+    # A fresh pose net beside fine-tuned (or fresh) depth nets: Adam moves each weight by about lr per step, so
+    # its translation grows about linearly in lr x output_scale (docs/training.md has the measurements).
+    pose_lr: float = param("Adam's learning rate of the ego-motion net (its own parameter group)", positive)
+
+
+@dataclass(frozen=True, kw_only=True)
+class BootstrapConfig(PoseScheduleConfig):
+    """Stage 2's schedule: a field added here is a `bootstrap.` param that `supervise` and `selfsup` do not have."""
+
+    pose_warmup_steps: int = param("steps that train only the pose net, through the teacher's depth, before all "
+                                   "three networks train together (0: none)", at_least(0))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -287,6 +298,7 @@ class Params(_Node):
     models: ModelsConfig = param("the three networks")
     supervise: ScheduleConfig = param("stage 1's schedule")
     bootstrap: BootstrapConfig = param("stage 2's schedule")
+    selfsup: PoseScheduleConfig = param("the self-supervised-only ablation's schedule (Table III, from scratch)")
     weights: LossWeights = param("loss weights every experiment inherits")
     experiments: dict[str, ExperimentConfig] = param("the experiments by name", nonempty=True)
     evaluate: EvalConfig = param("evaluation settings")

@@ -74,6 +74,18 @@ bootstrap:
   steps: 100000
   batch_size: 4
   lr: 0.0002
+  pose_lr: 0.0002
+  pose_warmup_steps: 2000
+  scale_max: 1.15
+  checkpoint_every: 5000
+  log_every: 50
+  workers: 8
+
+selfsup:
+  steps: 100000
+  batch_size: 4
+  lr: 0.0002
+  pose_lr: 0.0002
   scale_max: 1.15
   checkpoint_every: 5000
   log_every: 50

@@ -58,10 +58,22 @@ supervise:         # stage 1: depth (L1 on inverse depth) + segmentation (cross-
   log_every: 1
   workers: 0
 
-bootstrap:         # stage 2 (and the self-supervised-only ablation, same hyper-parameters)
+bootstrap:         # stage 2
   steps: 4
   batch_size: 2
   lr: 0.0002
+  pose_lr: 0.001
+  pose_warmup_steps: 2
+  scale_max: 1.15
+  checkpoint_every: 2
+  log_every: 1
+  workers: 0
+
+selfsup:           # the Table III ablation
+  steps: 4
+  batch_size: 2
+  lr: 0.001
+  pose_lr: 0.001
   scale_max: 1.15
   checkpoint_every: 2
   log_every: 1

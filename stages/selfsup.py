@@ -3,10 +3,10 @@
 
   python -m stages.selfsup --exp cs2k --data data/prepared/k --out models/selfsup_k --live reports/live/selfsup_k
 
-The experiment named by --exp supplies the weights (and `bootstrap` the schedule) of the bootstrapped run
-this ablation is compared with. Writes <out>/depth.pt, <out>/pose.pt, <out>/config.json, the resume state
+The experiment named by --exp supplies the weights of the bootstrapped run this ablation is compared with;
+`selfsup` is its schedule (both networks start from scratch, so it has its own learning rates). Writes <out>/depth.pt, <out>/pose.pt, <out>/config.json, the resume state
 <out>.state/ (until the run completes) and <live>/plots/metrics/{loss,photometric,ssim,smoothness,outlier}.tsv.
-Params read: seed, device, models.dispnet, models.posenet, bootstrap, and the experiment's photometric,
+Params read: seed, device, models.dispnet, models.posenet, selfsup, and the experiment's photometric,
 ssim, smoothness and outlier weights.
 """
 from __future__ import annotations
@@ -22,7 +22,7 @@ ARGS = (("--exp", str, "experiment whose weights and data the ablation mirrors")
 
 def train(args, params) -> None:
     run_selfsup(exp=args.exp, data_dir=args.data, out_dir=args.out, live_dir=args.live,
-                schedule=params.bootstrap, dispnet=params.models.dispnet, posenet=params.models.posenet,
+                schedule=params.selfsup, dispnet=params.models.dispnet, posenet=params.models.posenet,
                 weights=params.resolved_weights(args.exp, only=SELFSUP_TERMS), seed=params.seed,
                 device=params.device)
 

@@ -14,8 +14,8 @@ from bss.data.classes import CLASSES
 from bss.data.snippets import SnippetDataset
 from bss.losses import TERM_NAMES
 from bss.nets import CheckpointError, build_model, load_model, save_model
-from bss.train.bootstrap import BootstrapLoss, freeze
-from bss.train.loop import file_sha256, train
+from bss.train.bootstrap import RECON_TERMS, BootstrapLoss, PoseWarmupLoss, freeze, reconstruction_errors
+from bss.train.loop import file_sha256, make_optimizer, train
 from bss.train.supervised import supervised_loss
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -75,7 +75,7 @@ def test_bootstrapped_losses_fall_on_a_fixed_batch(tiny_data, tmp_path):
     loss = BootstrapLoss(TINY.resolved_weights("cs2cs"), teacher_depth, teacher_seg)
     train(models, loss, data, steps=30, batch_size=4, lr=2e-3, seed=0, state_dir=tmp_path / "state",
           checkpoint_every=30, log_every=5, live_dir=tmp_path / "live", progress=False)
-    assert terms_logged(tmp_path / "live") == {"loss", *TERM_NAMES}
+    assert terms_logged(tmp_path / "live") == {"loss", *TERM_NAMES, *RECON_TERMS}
     values = logged(tmp_path / "live", "loss")
     assert values[-1] < 0.8 * values[0], values
     # Not every term falls: L_om drives O towards 1, which raises the O-weighted L_pho and L_SSIM at first.
@@ -187,13 +187,19 @@ def test_bootstrap_student_moves_away_from_the_teacher_which_stays_frozen(chain)
     assert running and all(torch.equal(student[k], teacher[k]) for k in running)  # BN statistics kept
     config = json.loads((boot / "config.json").read_text())
     assert config["weights"] == TINY.resolved_weights("cs2cs").as_dict()
-    assert terms_logged(chain["live"] / "bootstrap_cs2cs") == {"loss", *TERM_NAMES}
+    assert terms_logged(chain["live"] / "bootstrap_cs2cs") == {"loss", *TERM_NAMES, *RECON_TERMS}
+    # The pose warm-up logs its own curves beside the joint stage's, for its own steps.
+    warmup = chain["live"] / "bootstrap_cs2cs" / "pose_warmup"
+    assert terms_logged(warmup) == {"loss", "photometric", "ssim", *RECON_TERMS}
+    assert len(logged(warmup, "photometric")) == TINY.bootstrap.pose_warmup_steps
+    assert config["schedule"]["pose_lr"] == TINY.bootstrap.pose_lr
 
 
 def test_selfsup_trains_depth_and_pose_only_with_four_losses(chain):
     out = chain["models"] / "selfsup_cs"
     assert {p.name for p in out.iterdir()} == {"depth.pt", "pose.pt", "config.json"}
-    assert terms_logged(chain["live"] / "selfsup_cs") == {"loss", "photometric", "ssim", "smoothness", "outlier"}
+    assert terms_logged(chain["live"] / "selfsup_cs") == {"loss", "photometric", "ssim", "smoothness", "outlier",
+                                                           *RECON_TERMS}
     weights = json.loads((out / "config.json").read_text())["weights"]
     assert weights["smoothness"] == TINY.resolved_weights("cs2cs").smoothness
     assert weights["semantic_consistency"] == weights["depth_prior"] == weights["semantic_prior"] == 0.0
@@ -254,3 +260,47 @@ def test_depth_l1_ignores_pixels_without_depth_or_beyond_dispnets_range():
     disp = torch.full((1, 1, 2, 2), 0.25)
     # |0.25 - 0.5| and |0.25 - 0.25| over the 2 usable pixels, one scale
     assert depth_l1_loss([disp], depth).item() == pytest.approx(0.125)
+
+
+def test_pose_warmup_trains_only_the_pose_net_through_the_teacher_depth(tiny_data):
+    data = SnippetDataset(tiny_data("cs"), "snippets")
+    models = nets()
+    teacher = freeze(copy.deepcopy(models["depth"]))
+    batch = {k: v[None] for k, v in data[0].items() if k in ("images", "K")}
+    total, terms = PoseWarmupLoss(TINY.weights, teacher)({"pose": models["pose"]}, batch)
+    assert set(terms) == {"photometric", "ssim", *RECON_TERMS}
+    assert total.item() == pytest.approx(TINY.weights.photometric * terms["photometric"].item()
+                                         + TINY.weights.ssim * terms["ssim"].item())
+    total.backward()
+    assert all(p.grad is not None for p in models["pose"].parameters())
+    assert all(p.grad is None for p in teacher.parameters())
+
+
+def test_reconstruction_errors_are_zero_for_the_true_warp_of_a_static_scene_and_identity_otherwise():
+    # A fronto-parallel textured plane at depth 2 seen from three cameras 0.1 apart along x: the true
+    # motion reproduces each frame where valid, the zero-motion warp does not.
+    from bss.geometry import inverse_warp
+    torch.manual_seed(0)
+    h, w = 16, 24
+    K = torch.tensor([[[20.0, 0.0, w / 2], [0.0, 20.0, h / 2], [0.0, 0.0, 1.0]]])
+    centre = torch.rand(1, 3, h, w)
+    depth = torch.full((1, 1, h, w), 2.0)
+    poses = torch.tensor([[[0.1, 0, 0, 0, 0, 0], [-0.1, 0, 0, 0, 0, 0]]])  # T_{c->c-1}, T_{c->c+1}
+    # Render each neighbour from the centre frame by the inverse warp of its own pose (plane: exact up to V).
+    from bss.geometry import pose_vec2mat
+    neighbours = [inverse_warp(centre, depth, torch.linalg.inv(pose_vec2mat(poses[:, i])), K)[0] for i in (0, 1)]
+    images = torch.stack([neighbours[0], centre, neighbours[1]], dim=1)
+    disp = torch.full((1, 3, 1, h, w), 0.5)
+    true = reconstruction_errors(images, disp, poses, K)
+    still = reconstruction_errors(images, disp, torch.zeros_like(poses), K)
+    assert true["recon_identity"] == still["recon_identity"] > 0.05
+    assert true["recon_error"] < 0.25 * true["recon_identity"]
+    assert still["recon_error"] == pytest.approx(still["recon_identity"].item(), rel=0.05)
+
+
+def test_per_model_learning_rates_make_one_adam_group_each_and_refuse_missing_models():
+    models = {"a": torch.nn.Linear(2, 2), "b": torch.nn.Linear(2, 2)}
+    optimizer = make_optimizer(models, {"a": 1e-3, "b": 1e-5})
+    assert [g["lr"] for g in optimizer.param_groups] == [1e-3, 1e-5]
+    with pytest.raises(ValueError, match=r"a rate for each trainable model \['a', 'b'\]"):
+        make_optimizer(models, {"a": 1e-3})

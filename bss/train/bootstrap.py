@@ -26,9 +26,10 @@ from typing import Any, Mapping
 import torch
 from torch import nn
 
-from bss.config import LossWeights, ModelsConfig, NetConfig, ScheduleConfig
+from bss.config import BootstrapConfig, LossWeights, ModelsConfig, NetConfig, PoseScheduleConfig, ScheduleConfig
 from bss.data.snippets import MANIFEST, SnippetDataset, read_manifest
-from bss.losses import SnippetTerms, snippet_loss
+from bss.losses import SnippetTerms, _pair_transforms, _sources, _targets, snippet_loss, view_synthesis_terms
+from bss.geometry import inverse_warp
 from bss.nets import build_model, load_model, save_model, to_device
 from bss.train.loop import (
     TrainResult,
@@ -47,6 +48,7 @@ TEACHER_FILES = {"depth": "teacher_depth.pt", "seg": "teacher_seg.pt"}
 STUDENT_FILES = {"depth": "depth.pt", "seg": "seg.pt"}
 TEACHER_JSON = "teacher.json"
 SELFSUP_TERMS = ("photometric", "ssim", "smoothness", "outlier")
+RECON_TERMS = ("recon_error", "recon_identity")  # logged beside the losses, not trained (reconstruction_errors)
 
 
 def freeze(model: nn.Module) -> nn.Module:
@@ -106,7 +108,8 @@ class BootstrapLoss:
     """The training loop's loss for stage 2 (teachers given) or the ablation (no seg net, no teachers).
 
     nets: {"depth", "pose"[, "seg"]}; batch: SnippetDataset items of 3-frame snippets, images (B, 3, 3, H, W)
-    and K (B, 3, 3). Returns snippet_loss's (total, terms) with `weights` (a LossWeights).
+    and K (B, 3, 3). Returns snippet_loss's (total, terms) with `weights` (a LossWeights), the terms joined by
+    the untrained :data:`RECON_TERMS`.
     """
 
     weights: Any
@@ -122,9 +125,58 @@ class BootstrapLoss:
         if self.teacher_depth is not None:
             with torch.no_grad():
                 teacher_disp, _, teacher_probs = predict(self.teacher_depth, self.teacher_seg, frames)
-        terms = SnippetTerms(images=frames, K=batch["K"], disp=disp, mask=mask, poses=nets["pose"](frames),
+        poses = nets["pose"](frames)
+        terms = SnippetTerms(images=frames, K=batch["K"], disp=disp, mask=mask, poses=poses,
                              probs=probs, teacher_disp=teacher_disp, teacher_probs=teacher_probs)
-        return snippet_loss(terms, self.weights)
+        total, values = snippet_loss(terms, self.weights)
+        return total, {**values, **reconstruction_errors(frames, disp[0].detach(), poses.detach(), batch["K"])}
+
+
+@torch.no_grad()
+def reconstruction_errors(images: torch.Tensor, disp: torch.Tensor, poses: torch.Tensor,
+                          K: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Unweighted full-resolution reconstruction error of the 4 directed pairs, beside not warping at all.
+
+    The trained L_pho is weighted by the outlier mask O, which the optimiser can lower instead of the error;
+    these two numbers show whether the warp itself explains the frames: `recon_error` = mean |I_t - I_t'->t|
+    over valid pixels (V only, no O), `recon_identity` = mean |I_t - I_t'| (the zero-motion warp), both in
+    [0, 1] intensity units, averaged over pairs and colour channels. A warp that learned must be below identity.
+
+    images: (B, 3, 3, H, W); disp: (B, 3, 1, H, W) finest-scale inverse depth; poses: (B, 2, 6); K: (B, 3, 3).
+    """
+    b, h, w = images.shape[0], images.shape[-2], images.shape[-1]
+    target, source = _targets(images).flatten(0, 1), _sources(images).flatten(0, 1)  # (B*4, 3, H, W)
+    depth_t = _targets(1.0 / disp).flatten(0, 1)
+    warped, valid = inverse_warp(source, depth_t, _pair_transforms(poses), K.repeat_interleave(4, 0))
+    error = ((warped - target).abs().mean(dim=1, keepdim=True) * valid).sum(dim=(1, 2, 3))
+    return dict(zip(RECON_TERMS, ((error / valid.sum(dim=(1, 2, 3)).clamp_min(1.0)).mean(),
+                                  (source - target).abs().mean())))
+
+
+@dataclass
+class PoseWarmupLoss:
+    """Pose warm-up before the joint stage 2: L_pho + L_SSIM (eqs. 2-3) through the frozen teacher's depth, the
+    outlier mask fixed at 1, so that only the fresh ego-motion net learns.
+
+    Why: the paper is silent on how the pose net starts. From random initialisation its translations stay
+    near 0 for hundreds of steps, and with no motion the warp does not depend on depth, so the joint stage
+    only smooths the student's depth toward a constant (measured on cs2k: AbsRel 0.31 -> 0.45). With the
+    teacher's metric depth the photometric error alone pins down metric motion.
+    nets: {"pose"}; batch as BootstrapLoss. Returns (total, {"photometric", "ssim", "recon_error", "recon_identity"}).
+    """
+
+    weights: Any
+    teacher_depth: nn.Module
+
+    def __call__(self, nets: Mapping[str, nn.Module], batch: dict) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        frames = batch["images"]
+        with torch.no_grad():
+            disp, _, _ = predict(self.teacher_depth, None, frames)
+        poses = nets["pose"](frames)
+        terms = view_synthesis_terms(SnippetTerms(images=frames, K=batch["K"], disp=disp,
+                                                  mask=[torch.ones_like(d) for d in disp], poses=poses))
+        total = self.weights.photometric * terms["photometric"] + self.weights.ssim * terms["ssim"]
+        return total, {**terms, **reconstruction_errors(frames, disp[0], poses.detach(), batch["K"])}
 
 
 def freeze_batchnorm_statistics(net: nn.Module) -> None:
@@ -162,9 +214,24 @@ def freeze_checkpoint(checkpoint_dir: str | Path, out_dir: str | Path, dataset: 
 
 
 def _schedule_kwargs(schedule: ScheduleConfig) -> dict[str, Any]:
-    return {"steps": schedule.steps, "batch_size": schedule.batch_size, "lr": schedule.lr,
+    return {"steps": schedule.steps, "batch_size": schedule.batch_size,
             "checkpoint_every": schedule.checkpoint_every, "log_every": schedule.log_every,
             "workers": schedule.workers}
+
+
+def warm_up_pose(pose: nn.Module, teacher_depth: nn.Module, data: SnippetDataset, *, schedule: BootstrapConfig,
+                 weights: LossWeights, seed: int, state_dir: Path, live_dir: Path | None, runtime, config: Mapping,
+                 desc: str, progress: bool) -> TrainResult:
+    """Train the fresh pose net alone for `schedule.pose_warmup_steps` steps at `schedule.pose_lr` with
+    :class:`PoseWarmupLoss`, resumable like any stage (state in `<state_dir>/pose_warmup`).
+
+    Its data order is seeded apart from the joint stage's (seed + 1), so the two phases do not start alike.
+    """
+    return train({"pose": pose}, PoseWarmupLoss(weights, teacher_depth), data,
+                 **{**_schedule_kwargs(schedule), "steps": schedule.pose_warmup_steps}, lr=schedule.pose_lr,
+                 seed=seed + 1, state_dir=state_dir / "pose_warmup", live_dir=live_dir, runtime=runtime,
+                 fingerprint=config_fingerprint({**config, "phase": "pose_warmup"}), desc=f"{desc} pose warm-up",
+                 progress=progress)
 
 
 def _snippets(data_dir: Path, schedule: ScheduleConfig, seed: int) -> SnippetDataset:
@@ -184,11 +251,15 @@ def _common_config(stage: str, exp: str, data_dir: Path, schedule: ScheduleConfi
 
 
 def run_bootstrap(*, exp: str, data_dir: str | Path, init_dir: str | Path, teacher_dir: str | Path,
-                  out_dir: str | Path, live_dir: str | Path | None, schedule: ScheduleConfig,
+                  out_dir: str | Path, live_dir: str | Path | None, schedule: BootstrapConfig,
                   models: ModelsConfig, weights: LossWeights, num_classes: int, seed: int, device: str = "auto",
                   progress: bool = True) -> TrainResult:
     """Stage bootstrap_<exp>: student from `init_dir`, teacher from `teacher_dir`, fresh pose net, trained on
     the "snippets" split of `data_dir` with all seven losses weighted by `weights` (paper §III-C/D).
+
+    The fresh pose net first trains alone for `schedule.pose_warmup_steps` (:class:`PoseWarmupLoss`), then all
+    three train together, the pose net at its own rate `schedule.pose_lr`, depth and segmentation at
+    `schedule.lr`.
 
     Writes <out>/depth.pt, seg.pt, pose.pt, config.json (resume state in <out>.state/ until the run completes); dvclive curves under `live_dir`.
     """
@@ -220,10 +291,16 @@ def run_bootstrap(*, exp: str, data_dir: str | Path, init_dir: str | Path, teach
         }
         if runtime.is_main:
             write_json(out_dir / "config.json", {**config, "device": runtime.device.type})
+        state_dir = state_dir_for(out_dir)
+        if schedule.pose_warmup_steps:
+            warm_up_pose(pose, teacher_depth, data, schedule=schedule, weights=weights, seed=seed, state_dir=state_dir,
+                         live_dir=None if live_dir is None else Path(live_dir) / "pose_warmup", runtime=runtime,
+                         config=config, desc=f"bootstrap_{exp}", progress=progress)
+        lrs = {"depth": schedule.lr, "seg": schedule.lr, "pose": schedule.pose_lr}
         result = train({"depth": depth, "seg": seg, "pose": pose}, BootstrapLoss(weights, teacher_depth, teacher_seg),
-                       data, **_schedule_kwargs(schedule), seed=seed, state_dir=state_dir_for(out_dir),
-                       live_dir=live_dir, runtime=runtime, fingerprint=config_fingerprint(config),
-                       desc=f"bootstrap_{exp}", progress=progress)
+                       data, **_schedule_kwargs(schedule), lr=lrs, seed=seed, state_dir=state_dir, live_dir=live_dir,
+                       runtime=runtime, fingerprint=config_fingerprint(config), desc=f"bootstrap_{exp}",
+                       progress=progress)
         if runtime.is_main:
             extra = {"stage": f"bootstrap_{exp}", "experiment": exp, "steps": schedule.steps}
             save_model(out_dir / "depth.pt", depth, "dispnet", depth_cfg, extra)
@@ -237,8 +314,8 @@ def run_bootstrap(*, exp: str, data_dir: str | Path, init_dir: str | Path, teach
 
 
 def run_selfsup(*, exp: str, data_dir: str | Path, out_dir: str | Path, live_dir: str | Path | None,
-                schedule: ScheduleConfig, dispnet: NetConfig, posenet: NetConfig, weights: LossWeights, seed: int,
-                device: str = "auto", progress: bool = True) -> TrainResult:
+                schedule: PoseScheduleConfig, dispnet: NetConfig, posenet: NetConfig, weights: LossWeights,
+                seed: int, device: str = "auto", progress: bool = True) -> TrainResult:
     """Stage selfsup_<ds> (Table III ablation): depth + pose from scratch on the "snippets" split with
     L_pho, L_SSIM, L_sm, L_om only (no segmentation, no teacher: snippet_loss computes no other term),
     `schedule` and `weights` being the bootstrapped run's (Params.resolved_weights(exp, only=SELFSUP_TERMS)).
@@ -263,7 +340,8 @@ def run_selfsup(*, exp: str, data_dir: str | Path, out_dir: str | Path, live_dir
         if runtime.is_main:
             write_json(out_dir / "config.json", {**config, "device": runtime.device.type})
         result = train({"depth": depth, "pose": pose}, BootstrapLoss(weights), data, **_schedule_kwargs(schedule),
-                       seed=seed, state_dir=state_dir_for(out_dir), live_dir=live_dir, runtime=runtime,
+                       lr={"depth": schedule.lr, "pose": schedule.pose_lr}, seed=seed,
+                       state_dir=state_dir_for(out_dir), live_dir=live_dir, runtime=runtime,
                        fingerprint=config_fingerprint(config), desc=name, progress=progress)
         if runtime.is_main:
             extra = {"stage": name, "experiment": exp, "steps": schedule.steps}
