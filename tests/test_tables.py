@@ -31,13 +31,15 @@ def _fake_metrics(exp):
     for i, c in enumerate(classes):
         m[f"sup_iou_{class_slug(c)}"] = 30.0 + i
         m[f"boot_iou_{class_slug(c)}"] = 30.0 + i + (1.0 if i % 2 else -0.5)
-    for model, base in (("sup", 0.2), ("self", 0.3), ("boot", 0.15)):
+    for model, base in (("sup", 0.2), ("self", 0.3), ("boot", 0.15), ("const", 0.45)):
         m.update({f"{model}_{k}": base + j / 100 for j, k in enumerate(METRICS)})
         m[f"{model}_scale"] = 1.0 + base
     if exp == "cs2k":
         m.update({"boot_ate09_mean": 0.0123, "boot_ate09_std": 0.0045, "boot_ate10_mean": 0.02,
                   "boot_ate10_std": 0.01, "self_ate09_mean": 0.03, "self_ate09_std": 0.02,
-                  "self_ate10_mean": 0.04, "self_ate10_std": 0.03})
+                  "self_ate10_mean": 0.04, "self_ate10_std": 0.03, "zero_ate09_mean": 0.25,
+                  "zero_ate09_std": 0.05, "zero_ate10_mean": 0.2, "zero_ate10_std": 0.04,
+                  "cv_ate09_mean": 0.018, "cv_ate09_std": 0.011, "cv_ate10_mean": 0.016, "cv_ate10_std": 0.009})
     return m
 
 
@@ -94,19 +96,27 @@ def test_tabulate_writes_four_tables_in_the_papers_layout(tmp_path):
 
     t3 = pd.read_csv(tmp_path / "tables" / "table3.csv")
     ours = t3[t3["numbers"] == "ours"]
-    assert len(ours) == 6 and ours["Abs Rel"].tolist() == [0.2, 0.3, 0.15] * 2
-    assert ours["Scale"].tolist()[:3] == [1.2, 1.3, 1.15]
+    assert len(ours) == 8 and ours["Abs Rel"].tolist() == [0.45, 0.2, 0.3, 0.15] * 2
+    assert ours["Scale"].tolist()[:4] == [1.45, 1.2, 1.3, 1.15]
+    const = ours[ours["Method"].str.startswith("Constant depth")]
+    assert const["Method"].tolist() == ["Constant depth, median-scaled (128x64)"] * 2
+    assert const["Sup."].isna().all() and const["Self."].isna().all() and const["δ<1.25³"].tolist() == [0.51] * 2
     paper = t3[(t3["numbers"] == "paper") & t3["Method"].str.startswith("Paper")]
     assert paper["Abs Rel"].tolist() == [0.200, 0.181, 0.173, 0.159, 0.626, 0.156]
 
     t4 = pd.read_csv(tmp_path / "tables" / "table4.csv")
-    assert t4["Seq. 09 mean"].tolist() == [0.021, 0.014, 0.0123, 0.03]
+    assert t4["Seq. 09 mean"].tolist() == [0.021, 0.014, 0.0123, 0.03, 0.25, 0.018]
+    assert t4["Method"].tolist()[-2:] == ["Zero motion", "Constant velocity (straight ahead)"]
+    assert t4["Seq. 10 std"].tolist()[-2:] == [0.04, 0.009]
 
     md1 = (tmp_path / "tables" / "table1.md").read_text()
     assert "+2.7" in md1 and "-0.9" in md1 and "n/a" in md1 and "+2.5" in md1
     assert "synthetic stand-in for ScanNet, 128x64" in md1 and "paper — real ScanNet" in md1
     md4 = (tmp_path / "tables" / "table4.md").read_text()
     assert "0.014 ± 0.012" in md4 and "0.012 ± 0.004" in md4 and "chain windows (0,1,2) and (2,3,4)" in md4
+    assert "| Zero motion " in md4 and "0.250 ± 0.050" in md4 and "0.016 ± 0.009" in md4
+    md3 = (tmp_path / "tables" / "table3.md").read_text()
+    assert md3.count("| Constant depth, median-scaled (128x64) |") == 2 and "0.450" in md3
 
 
 def test_markdown_renders_as_tables_a_person_can_read(tmp_path):
@@ -200,10 +210,13 @@ def test_evaluate_stage_then_tabulate_end_to_end(tmp_path, tiny_data, tiny_param
     assert saved == pytest.approx(metrics)
     assert all(isinstance(v, (int, float)) for v in saved.values())
     for key in ("sup_miou", "boot_miou", "sup_abs_rel", "self_a3", "boot_scale", "boot_ate09_mean",
-                "self_ate10_std", "n_test"):
+                "self_ate10_std", "n_test", "const_abs_rel", "const_scale", "zero_ate09_mean", "zero_ate10_std",
+                "cv_ate09_mean", "cv_ate10_std"):
         assert key in saved, key
     assert saved["n_ate09"] == 3 and saved["n_ate10"] == 2 and saved["n_test_depth"] == 3
+    _assert_constant_depth_scored_by_hand(data, saved, params)
     info = json.loads((reports / "eval" / "cs2k" / "info.json").read_text())
+    assert set(info["depth"]["baselines"]) == {"const"} and set(info["odometry"]["baselines"]) == {"zero", "cv"}
     assert info["data"]["source"] == "synthetic" and info["depth"]["protocol"].startswith("eigen")
     assert info["widths"] == {"adapnet": 0.0625, "dispnet": 0.125, "posenet": 0.125}
     sizes = {Path(f["path"]).name: Image.open(f["path"]).size for f in info["figures"]}
@@ -217,6 +230,32 @@ def test_evaluate_stage_then_tabulate_end_to_end(tmp_path, tiny_data, tiny_param
     assert t2.loc[4, "Mean"] == round(saved["sup_miou"], 1)
     md3 = (reports / "tables" / "table3.md").read_text()
     assert "Ours (96x32)" in md3 and "cs2k: synthetic stand-in for KITTI, 96x32" in md3
+    t3 = pd.read_csv(reports / "tables" / "table3.csv")
+    const = t3[t3["Method"] == "Constant depth, median-scaled (96x32)"]
+    assert const["Abs Rel"].tolist() == [round(saved["const_abs_rel"], 3)]
+    t4 = pd.read_csv(reports / "tables" / "table4.csv").set_index("Method")
+    assert t4.loc["Zero motion", "Seq. 09 mean"] == round(saved["zero_ate09_mean"], 4)
+    assert t4.loc["Constant velocity (straight ahead)", "Seq. 10 std"] == round(saved["cv_ate10_std"], 4)
+
+
+def _assert_constant_depth_scored_by_hand(data, saved, params):
+    """The stage's constant-depth AbsRel equals the one computed from the prepared ground truth directly:
+    every valid pixel at its image's median depth (the ATE baselines' values: tests/test_baselines.py)."""
+    import numpy as np
+
+    from bss.config import load_params
+    from bss.data.snippets import PreparedSplit
+    from bss.evaluate.depth import protocol_for, valid_mask
+
+    cfg = load_params(params).evaluate
+    protocol = protocol_for("k", cfg.outdoor_depth, cfg.indoor_depth)
+    abs_rel = []
+    split = PreparedSplit(data, "test")
+    for i in range(len(split)):
+        gt = split[i].depth[0].astype(np.float64)
+        gt = gt[valid_mask(gt, protocol)]
+        abs_rel.append(np.mean(np.abs(gt - np.median(gt)) / gt))
+    assert saved["const_abs_rel"] == pytest.approx(np.mean(abs_rel), rel=1e-6)
 
 
 def test_evaluate_stage_sun2sn_scores_19_shared_classes_with_indoor_caps(tmp_path, tiny_data, tiny_params):

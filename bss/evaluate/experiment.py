@@ -2,8 +2,10 @@
 (optionally) the self-supervised-only model on the test dataset's prepared splits.
 
 Segmentation on split "test" (sup vs boot); depth on "test_depth" when present, else "test" (sup, self,
-boot); ATE on "odom_09" / "odom_10" when present (boot and self pose nets). Each evaluator is one function
-that loads its checkpoints, scores them and draws its figure, returning a Section; evaluate_experiment
+boot); ATE on "odom_09" / "odom_10" when present (boot and self pose nets). Trivial baselines
+(bss.evaluate.baselines) go through the same code beside them, so that every learned number has a floor next
+to it: constant depth ("const"), zero motion ("zero") and constant velocity ("cv"). Each evaluator is one
+function that loads its checkpoints, scores them and draws its figure, returning a Section; evaluate_experiment
 checks the data and assembles the sections into the flat metrics (for `dvc metrics diff`) and info.json.
 """
 from __future__ import annotations
@@ -22,6 +24,7 @@ from bss.data.snippets import PreparedSplit, read_manifest
 from bss.evaluate import class_slug
 from bss.evaluate import depth as depth_eval
 from bss.evaluate import odometry
+from bss.evaluate.baselines import ConstantDepth, ConstantVelocity, ZeroMotion
 from bss.evaluate.segmentation import SegmentationMeter, eval_spec
 from bss.io import write_text_atomic
 from bss.nets import load_model, to_device
@@ -31,6 +34,13 @@ from bss.report import figures
 BATCH = 8
 ODOMETRY_SPLITS = {"09": "odom_09", "10": "odom_10"}
 MODEL_NAMES = {"sup": "supervised", "boot": "bootstrapped", "self": "self-supervised only"}
+# Baselines need no checkpoint, so they are scored on every split the networks are; info.json says what each is.
+DEPTH_BASELINES = {"const": "constant depth: the same depth at every pixel, which the per-image median scaling "
+                            "turns into every pixel at that image's median ground-truth depth"}
+POSE_BASELINES = {"zero": ("zero motion: the camera never moves (identity poses); the ATE is the "
+                           "ground-truth path's own size, sqrt(sum |gt|^2) / N"),
+                  "cv": "constant velocity: one equal step straight ahead (+z, the optical axis) per frame, "
+                        "no rotation; the ATE's least-squares scale fits the step length"}
 
 
 @dataclass(frozen=True)
@@ -144,7 +154,7 @@ def evaluate_segmentation(s: Setting, folders: Mapping[str, Path | None]) -> Sec
 
 
 def evaluate_depth(s: Setting, folders: Mapping[str, Path | None]) -> Section:
-    """Table III: Eigen depth metrics of sup, self and boot (median-scaled); the depth grid."""
+    """Table III: Eigen depth metrics of sup, self, boot and constant depth (median-scaled); the depth grid."""
     section = Section(info={})
     # The order sets the depth figure's columns.
     models, _ = section.load({"sup": folders["sup"], "self": folders.get("self"), "boot": folders["boot"]},
@@ -153,8 +163,11 @@ def evaluate_depth(s: Setting, folders: Mapping[str, Path | None]) -> Section:
     protocol = depth_eval.protocol_for(s.test, s.cfg.outdoor_depth, s.cfg.indoor_depth)
     section.info = {"split": split, "protocol": protocol.describe(),
                     "prediction": "depth = 1/disp (DispNet scale 0), resized bilinearly to the ground truth size",
-                    "scale": "mean of the per-image median-scaling factors"}
-    meters, rows = _predict_depth(s, split, models, protocol, _figure_indices(s.sizes[split], s.cfg.figure_samples))
+                    "scale": "mean of the per-image median-scaling factors", "baselines": DEPTH_BASELINES}
+    # The baseline is scored but not drawn: its panel would be one flat colour.
+    scored = {**models, "const": ConstantDepth()}
+    meters, rows = _predict_depth(s, split, scored, list(models), protocol,
+                                  _figure_indices(s.sizes[split], s.cfg.figure_samples))
     if meters is None:
         return section
     first = next(iter(meters.values()))
@@ -172,14 +185,15 @@ def evaluate_depth(s: Setting, folders: Mapping[str, Path | None]) -> Section:
 
 
 def evaluate_odometry(s: Setting, folders: Mapping[str, Path | None]) -> Section:
-    """Table IV: ATE mean and std over the snippets of each odometry sequence, for boot and self."""
+    """Table IV: ATE mean and std over the snippets of each odometry sequence, for boot, self, zero and cv."""
     snippet = s.cfg.ate_snippet
     section = Section(info={"snippet": snippet, "protocol": (
         "SfMLearner ATE: first-frame alignment, one least-squares scale, sqrt(sum sq err)/N per snippet, "
         "mean and std over snippets"), "chaining": (
         f"our PoseNet sees 3 frames; {snippet}-frame trajectories chain windows (0,1,2), (2,3,4), ..."),
-        "sequences": {}})
+        "sequences": {}, "baselines": POSE_BASELINES})
     models, _ = section.load({"boot": folders["boot"], "self": folders.get("self")}, "pose.pt", "posenet", s.device)
+    models.update(zero=ZeroMotion(), cv=ConstantVelocity())
     for seq, split in ODOMETRY_SPLITS.items():
         if split not in s.sizes:
             continue
@@ -228,13 +242,14 @@ def _predict_segmentation(s: Setting, models: dict[str, nn.Module], spec, fig_in
     return meters, rows
 
 
-def _predict_depth(s: Setting, split_name: str, models: dict[str, nn.Module], protocol, fig_indices: set[int]):
-    """(meters, figure rows) of each model over one split; (None, None) when it has no depth."""
+def _predict_depth(s: Setting, split_name: str, models: dict[str, nn.Module], drawn: list[str], protocol,
+                   fig_indices: set[int]):
+    """(meters of each model, figure rows of the ``drawn`` ones) over one split; (None, None) when it has no depth."""
     split = PreparedSplit(s.data_dir, split_name)
     if not split.fields["depth"]:
         return None, None
     meters = {name: depth_eval.DepthMeter(protocol) for name in models}
-    rows = {"images": [], "gt": [], **{name: [] for name in models}}
+    rows = {"images": [], "gt": [], **{name: [] for name in drawn}}
     for chunk, samples, images in _batches(split):
         disps = {name: model(images.to(s.device)).disps[0] for name, model in models.items()}  # (B,1,H,W)
         for j, i in enumerate(chunk):
@@ -244,8 +259,8 @@ def _predict_depth(s: Setting, split_name: str, models: dict[str, nn.Module], pr
             if i in fig_indices:
                 rows["images"].append(samples[j].images[0])
                 rows["gt"].append(gt)
-                for name, disp in disps.items():
-                    rows[name].append(depth_eval.disp_to_depth(disp[j:j + 1], disp.shape[-2:])[0])
+                for name in drawn:
+                    rows[name].append(depth_eval.disp_to_depth(disps[name][j:j + 1], disps[name].shape[-2:])[0])
     return meters, rows
 
 
