@@ -99,7 +99,8 @@ def test_tabulate_writes_four_tables_in_the_papers_layout(tmp_path):
     assert len(ours) == 8 and ours["Abs Rel"].tolist() == [0.45, 0.2, 0.3, 0.15] * 2
     assert ours["Scale"].tolist()[:4] == [1.45, 1.2, 1.3, 1.15]
     const = ours[ours["Method"].str.startswith("Constant depth")]
-    assert const["Method"].tolist() == ["Constant depth, median-scaled (128x64)"] * 2
+    assert const["Method"].tolist() == ["Constant depth, median-scaled (k test, 128x64)",
+                                        "Constant depth, median-scaled (sn test, 128x64)"]
     assert const["Sup."].isna().all() and const["Self."].isna().all() and const["δ<1.25³"].tolist() == [0.51] * 2
     paper = t3[(t3["numbers"] == "paper") & t3["Method"].str.startswith("Paper")]
     assert paper["Abs Rel"].tolist() == [0.200, 0.181, 0.173, 0.159, 0.626, 0.156]
@@ -116,7 +117,7 @@ def test_tabulate_writes_four_tables_in_the_papers_layout(tmp_path):
     assert "0.014 ± 0.012" in md4 and "0.012 ± 0.004" in md4 and "chain windows (0,1,2) and (2,3,4)" in md4
     assert "| Zero motion " in md4 and "0.250 ± 0.050" in md4 and "0.016 ± 0.009" in md4
     md3 = (tmp_path / "tables" / "table3.md").read_text()
-    assert md3.count("| Constant depth, median-scaled (128x64) |") == 2 and "0.450" in md3
+    assert "| Constant depth, median-scaled (sn test, 128x64) |" in md3 and "0.450" in md3
 
 
 def test_markdown_renders_as_tables_a_person_can_read(tmp_path):
@@ -231,7 +232,7 @@ def test_evaluate_stage_then_tabulate_end_to_end(tmp_path, tiny_data, tiny_param
     md3 = (reports / "tables" / "table3.md").read_text()
     assert "Ours (96x32)" in md3 and "cs2k: synthetic stand-in for KITTI, 96x32" in md3
     t3 = pd.read_csv(reports / "tables" / "table3.csv")
-    const = t3[t3["Method"] == "Constant depth, median-scaled (96x32)"]
+    const = t3[t3["Method"] == "Constant depth, median-scaled (k test, 96x32)"]
     assert const["Abs Rel"].tolist() == [round(saved["const_abs_rel"], 3)]
     t4 = pd.read_csv(reports / "tables" / "table4.csv").set_index("Method")
     assert t4.loc["Zero motion", "Seq. 09 mean"] == round(saved["zero_ate09_mean"], 4)

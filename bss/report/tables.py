@@ -155,6 +155,7 @@ def table2(reports: dict) -> Table:
 
 _TABLE3_ROWS = {"cs2k": (("sup", "cs", ""), ("self", "", "k"), ("boot", "cs", "k")),
                 "sn2sn": (("sup", "sn", ""), ("self", "", "sn"), ("boot", "sn", "sn"))}
+_TABLE3_TEST = {"cs2k": "k", "sn2sn": "sn"}
 
 
 def table3(reports: dict) -> Table:
@@ -177,8 +178,9 @@ def table3(reports: dict) -> Table:
         size = f"{report['info']['data']['width']}x{report['info']['data']['height']}" \
             if report and report["info"].get("data") else "?"
         metrics = report["metrics"] if report else {}
-        # Trained on nothing, so Sup. and Self. stay empty; the resolution ties it to its experiment's rows.
-        add(f"Constant depth, median-scaled ({size})", "ours", "", "", {c: metrics.get(f"const_{c}") for c in cols})
+        # Trained on nothing, so Sup. and Self. stay empty and the label names the test set it was scored on.
+        add(f"Constant depth, median-scaled ({_TABLE3_TEST[exp]} test, {size})", "ours", "", "",
+            {c: metrics.get(f"const_{c}") for c in cols})
         for model, sup, self_ in rows:
             add(f"Ours ({size})", "ours", sup, self_, {c: metrics.get(f"{model}_{c}") for c in cols})
             add(f"Paper ({paper.TABLE3_RESOLUTION[exp]})", "paper", sup, self_, paper.TABLE3[exp][model])
