@@ -78,11 +78,6 @@ def test_constant_velocity_ate_is_zero_straight_ahead_and_positive_when_turning(
     assert (errors < _ate(ZeroMotion(), turning)).all()  # going straight beats standing still on a gentle turn
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "bss.evaluate.odometry.relative_to_first computes T_{0->0} = inv(C_0) @ C_0, which leaves ~1e-15 in the "
-    "first position unless C_0 inverts exactly in floating point; compute_ate's least-squares scale then blows "
-    "that residue up and the zero-motion ATE comes out below sqrt(sum |gt|^2) / N. Fix: set the first relative "
-    "pose to the identity exactly (then remove this marker)."))
 def test_zero_motion_ate_is_the_paths_size_on_any_trajectory():
     start = pose_vec2mat(torch.tensor([[3.1, -0.4, 17.3, 0.05, 1.1, -0.02]], dtype=torch.float64))[0]
     c2w = _c2w(torch.tensor([[0.01, 0.0, 0.5, 0.0, 0.03, 0.0]]).repeat(6, 1), start).astype(np.float32)  # as stored

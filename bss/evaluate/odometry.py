@@ -43,7 +43,11 @@ def relative_to_first(cam_to_world: np.ndarray) -> np.ndarray:
     cam_to_world = np.asarray(cam_to_world, np.float64)
     if cam_to_world.ndim != 3 or cam_to_world.shape[1:] != (4, 4):
         raise ValueError(f"cam_to_world must be (N, 4, 4); got {cam_to_world.shape}")
-    return np.linalg.inv(cam_to_world[0])[None] @ cam_to_world
+    relative = np.linalg.inv(cam_to_world[0])[None] @ cam_to_world
+    # The first is the identity by definition; inv(C0) @ C0 leaves ~1e-15 in its position, which compute_ate
+    # would then fit a scale to for an all-zero prediction (zero motion).
+    relative[0] = np.eye(4)
+    return relative
 
 
 def chain_windows(window_poses: torch.Tensor) -> torch.Tensor:
