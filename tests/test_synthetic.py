@@ -232,3 +232,62 @@ def test_pulse_is_box_filtered_coverage():
     np.testing.assert_allclose(pulse(x, 1.0, 0.4, np.full(3, 1e-6)), [1, 1, 0])
     np.testing.assert_allclose(pulse(x, 1.0, 0.4, np.full(3, 1.0)), [0.4, 0.4, 0.4])  # a pixel spans a period
     np.testing.assert_allclose(pulse(np.array([0.4]), 1.0, 0.4, np.array([0.2])), [0.5])  # half on the edge
+
+
+def test_probe_snippets_are_the_snippets_with_depth_and_labels():
+    """kind labelled_snippets (the probe split): 3 views drawn as snippets' are, each with its depth and labels.
+    Its first view is the same reference rendered as a frame (outdoors up to the few far objects that the
+    snippet's longer visible range adds, bss.data.synthetic.outdoor OutdoorWorld.scene)."""
+    for world in ("k", "sn"):
+        spec = WorldSpec(world, 2, H, W)
+        probe = render_item(spec, ("probe", "labelled_snippets", 1))
+        video = render_item(spec, ("probe", "snippets", 1))
+        assert probe.images.shape == (3, H, W, 3) and video.labels is None and video.depth is None
+        np.testing.assert_array_equal(probe.images, video.images)
+        np.testing.assert_array_equal(probe.poses, video.poses)
+        assert probe.depth.shape == (3, H, W) and probe.labels.shape == (3, H, W)
+        first = render_item(spec, ("probe", "frames", 1))
+        np.testing.assert_array_equal(probe.poses[:1], first.poses)
+        same = (probe.labels[0] == first.labels[0]) & (probe.depth[0] == first.depth[0])
+        assert same.all() if world == "sn" else same.mean() > 0.99, same.mean()
+    with pytest.raises(ValueError, match="unknown kind 'clips'"):
+        render_item(WorldSpec("k", 2, H, W), ("probe", "clips", 0))
+
+
+def test_snippet_skip_spaces_outdoor_snippet_frames_in_metres_and_seconds():
+    """snippet_skip n: the same drive and first camera, frames n video frames (n x the metres, n / 10 s) apart."""
+    ref = ("snippets", "snippets", 5)
+    one, three = (render_item(WorldSpec("k", 2, H, W, snippet_skip=n), ref) for n in (1, 3))
+    np.testing.assert_array_equal(one.poses[0], three.poses[0])
+    assert (one.images[0] == three.images[0]).all(-1).mean() > 0.99  # but for far objects the range adds
+    steps = [np.linalg.norm(np.diff(s.poses[:, :3, 3], axis=0), axis=1) for s in (one, three)]
+    np.testing.assert_allclose(steps[1], 3 * steps[0], rtol=5e-3)  # chords of a curving road
+    assert not np.array_equal(one.images[1], three.images[1])
+    # its repr (part of prepared shards' keys) names it only away from the default: old keys stay the same
+    assert repr(WorldSpec("k", 2, H, W)) == "WorldSpec(world='k', seed=2, height=64, width=128, frame_skip=10)"
+    assert repr(WorldSpec("k", 2, H, W, snippet_skip=3)).endswith("frame_skip=10, snippet_skip=3)")
+
+
+def _source(world: str, splits: dict, options: dict):
+    from bss.config import DatasetConfig
+    from bss.data.sources import synthetic_source
+    return synthetic_source("ds", DatasetConfig(source="synthetic", root=None, height=32, width=64, seed=1,
+                                                splits=splits, options={"world": world, **options}))
+
+
+def test_synthetic_source_probe_split_and_spacing_options():
+    from bss.config import ConfigError
+    _, splits = _source("k", {"snippets": 2, "probe": 2}, {"snippet_skip": 2})
+    assert splits["probe"].kind == splits["snippets"].kind == "snippets"
+    assert splits["probe"].items == [("probe", "labelled_snippets", 0), ("probe", "labelled_snippets", 1)]
+    assert splits["snippets"].items == [("snippets", "snippets", 0), ("snippets", "snippets", 1)]
+    assert splits["probe"].load.args[0].snippet_skip == 2
+    assert splits["snippets"].load(splits["snippets"].items[0]).labels is None  # training video stays unlabelled
+    _, splits = _source("sn", {"probe": 1}, {"frame_skip": 20})
+    assert splits["probe"].load.args[0].frame_skip == 20
+    with pytest.raises(ConfigError, match=r"datasets\.ds\.options\.frame_skip: world 'k' takes snippet_skip"):
+        _source("k", {"probe": 1}, {"frame_skip": 20})
+    with pytest.raises(ConfigError, match=r"datasets\.ds\.options\.snippet_skip: world 'sn' takes frame_skip"):
+        _source("sn", {"probe": 1}, {"snippet_skip": 2})
+    with pytest.raises(ConfigError, match=r"options\.snippet_skip: expected a positive integer, got 1\.5"):
+        _source("cs", {"probe": 1}, {"snippet_skip": 1.5})

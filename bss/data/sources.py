@@ -12,10 +12,16 @@ from bss.data import cityscapes, kitti, scannet, sunrgbd, synthetic
 from bss.data.classes import CLASSES
 from bss.data.snippets import SplitSource
 
-# split name -> kind; odometry sequences exist only for the outdoor worlds (KITTI's 09 and 10)
+# split name -> kind of the prepared format; odometry sequences exist only for the outdoor worlds (KITTI's 09
+# and 10). probe: 3-frame snippets WITH depth and labels, for the semantic-consistency diagnostic
+# (bss.evaluate.consistency); nothing trains on it.
 SPLIT_KINDS = {"train": "frames", "snippets": "snippets", "test": "frames", "odom_09": "sequence",
-               "odom_10": "sequence"}
-_SYNTHETIC_OPTIONS = {"world", "frame_skip"}
+               "odom_10": "sequence", "probe": "snippets"}
+# Splits that render_item draws otherwise than their prepared kind says (the training snippets stay unlabelled).
+_RENDER_KINDS = {"probe": "labelled_snippets"}
+_SYNTHETIC_OPTIONS = {"world", "frame_skip", "snippet_skip"}
+# The spacing of snippet frames, in video frames: (option, default, frame rate) by whether the world is outdoor.
+_SKIPS = {False: ("frame_skip", 10, "30 fps"), True: ("snippet_skip", 1, "10 Hz")}
 
 
 def synthetic_source(ds: str, cfg) -> tuple[tuple[str, ...], dict[str, SplitSource]]:
@@ -34,14 +40,19 @@ def synthetic_source(ds: str, cfg) -> tuple[tuple[str, ...], dict[str, SplitSour
         value = getattr(cfg, name)
         if not isinstance(value, int) or value < 16:
             raise ConfigError(f"{key}.{name}: expected an integer >= 16, got {value!r}")
-    frame_skip = options.get("frame_skip", 10)
-    if not isinstance(frame_skip, int) or frame_skip < 1:
-        raise ConfigError(f"{key}.options.frame_skip: expected a positive integer, got {frame_skip!r}")
+    outdoor = world in synthetic.OUTDOOR
+    (name, default, fps), other = _SKIPS[outdoor], _SKIPS[not outdoor][0]
+    if other in options:
+        raise ConfigError(f"{key}.options.{other}: world {world!r} takes {name} instead ({fps} frames between "
+                          "snippet frames)")
+    skip = options.get(name, default)
+    if not isinstance(skip, int) or isinstance(skip, bool) or skip < 1:
+        raise ConfigError(f"{key}.options.{name}: expected a positive integer, got {skip!r}")
     allowed = [s for s in SPLIT_KINDS if world in synthetic.OUTDOOR or SPLIT_KINDS[s] != "sequence"]
     if not cfg.splits:
         raise ConfigError(f"{key}.splits: no splits; expected some of {allowed}")
     splits = {}
-    spec = synthetic.WorldSpec(world, int(cfg.seed), cfg.height, cfg.width, frame_skip)
+    spec = synthetic.WorldSpec(world, int(cfg.seed), cfg.height, cfg.width, **{name: skip})
     load = functools.partial(synthetic.render_item, spec)
     for split, count in cfg.splits.items():
         if split not in allowed:
@@ -49,7 +60,8 @@ def synthetic_source(ds: str, cfg) -> tuple[tuple[str, ...], dict[str, SplitSour
         if not isinstance(count, int) or isinstance(count, bool) or count <= 0:
             raise ConfigError(f"{key}.splits.{split}: expected a positive number of items, got {count!r}")
         kind = SPLIT_KINDS[split]
-        splits[split] = SplitSource(kind, [(split, kind, i) for i in range(count)], load)
+        rendered = _RENDER_KINDS.get(split, kind)
+        splits[split] = SplitSource(kind, [(split, rendered, i) for i in range(count)], load)
     return CLASSES[world], splits
 
 

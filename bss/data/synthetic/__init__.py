@@ -30,6 +30,7 @@ prepared shards record the loader by its module and name (bss.data.snippets), wh
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import zlib
@@ -48,6 +49,11 @@ WORLDS = ("cs", "k", "sn", "sun")
 OUTDOOR = ("cs", "k")
 FPS_OUTDOOR = 10.0  # KITTI / Cityscapes frame rate
 FPS_INDOOR = 30.0  # ScanNet's
+RENDER_KINDS = ("frames", "snippets", "labelled_snippets", "sequence")  # what render_item draws (its docstring)
+_SNIPPETS = ("snippets", "labelled_snippets")  # 3 views
+_LABELLED = ("frames", "labelled_snippets")  # with depth and labels
+# WorldSpec fields its repr always names: the ones prepared shards' keys held before any later field existed
+_KEYED_ALWAYS = ("world", "seed", "height", "width", "frame_skip")
 
 
 @dataclass(frozen=True)
@@ -59,6 +65,19 @@ class WorldSpec:
     height: int
     width: int
     frame_skip: int = 10  # indoor snippets: frames between snippet frames at 30 fps
+    # outdoor snippets: 10 Hz video frames between snippet frames (kitti_raw's and cityscapes' snippet_skip),
+    # so n times the metres and the seconds between them
+    snippet_skip: int = 1
+
+    def __repr__(self) -> str:
+        # The repr is part of every prepared shard's key (bss.data.snippets._describe). Fields added after
+        # frame_skip appear only when set away from their default, so that folders prepared before they existed
+        # keep their keys and bytes.
+        fields = dataclasses.fields(self)
+        first = [f for f in fields if f.name in _KEYED_ALWAYS]
+        later = [f for f in fields if f.name not in _KEYED_ALWAYS and getattr(self, f.name) != f.default]
+        return f"WorldSpec({', '.join(f'{f.name}={getattr(self, f.name)!r}' for f in first + later)})"
+
 
 
 def _split_seed(seed: int, split: str) -> int:
@@ -79,11 +98,14 @@ def render_item(spec: WorldSpec, ref: tuple):
     """Render item `ref` = (split, kind, index) of a world -> Sample.
 
     frames: one labeled view (depth, labels, pose); snippets: 3 consecutive views (poses only, like unlabeled
-    video); sequence: frame `index` of one continuous drive (pose only).
+    video); labelled_snippets: 3 views like snippets' with depth and labels of each (the consistency diagnostic's
+    probe split, bss.evaluate.consistency); sequence: frame `index` of one continuous drive (pose only).
     """
     from bss.data.snippets import Sample
 
     split, kind, index = ref
+    if kind not in RENDER_KINDS:
+        raise ValueError(f"item {ref!r}: unknown kind {kind!r}; expected one of {RENDER_KINDS}")
     sseed = _split_seed(spec.seed, split)
     rng = np.random.default_rng([sseed, int(index)])
     H, W = spec.height, spec.width
@@ -99,10 +121,11 @@ def render_item(spec: WorldSpec, ref: tuple):
             along0 = rng.uniform(50.0, 3000.0)
             lat0 = lane + rng.uniform(-0.3, 0.3)
             pitch, roll, dyaw = rng.normal(0, 0.01), rng.normal(0, 0.005), rng.normal(0, 0.03)
-            step = rng.uniform(0.5, 1.0)  # metres per frame: the baseline the photometric loss needs
-            n = 3 if kind == "snippets" else 1
+            # metres per video frame: the baseline the photometric loss needs; snippet frames are snippet_skip apart
+            step = rng.uniform(0.5, 1.0) * spec.snippet_skip
+            n = 3 if kind in _SNIPPETS else 1
             views = [(along0 + k * step, lat0, pitch + rng.normal(0, 0.003), roll, dyaw + rng.normal(0, 0.004),
-                      k / FPS_OUTDOOR) for k in range(n)]
+                      k * spec.snippet_skip / FPS_OUTDOOR) for k in range(n)]
             span = (n - 1) * step
         out = []
         for along, lat, pitch, roll, dyaw, t in views:
@@ -113,13 +136,13 @@ def render_item(spec: WorldSpec, ref: tuple):
         room = _room(spec.world, _split_seed(sseed, f"room{index // per_room}"))
         K = intrinsics(H, W, room.style["hfov"])
         pose_at = room.trajectory(rng)
-        n = 3 if kind == "snippets" else 1
+        n = 3 if kind in _SNIPPETS else 1
         out = []
         for k in range(n):
             pose = pose_at(k * spec.frame_skip / FPS_INDOOR)
             out.append((pose, *render(room.prims, room.env, K, pose, H, W)))
     poses = np.stack([o[0] for o in out]).astype(np.float32)
     images = np.stack([o[1] for o in out])
-    if kind == "frames":
+    if kind in _LABELLED:  # snippets are unlabelled video: the training snippets never carry depth or labels
         return Sample(images, K.astype(np.float32), poses, np.stack([o[2] for o in out]), np.stack([o[3] for o in out]))
     return Sample(images, K.astype(np.float32), poses)
