@@ -10,15 +10,18 @@ datasets:          # cs, k, sn, sun; experiments name them
   #   kitti_raw | cityscapes | scannet | sunrgbd, reading `root` (null for synthetic; see README, "Real datasets").
   # height, width: the images the networks see, in pixels (multiples of 32: the networks downsample 32x).
   # seed: the synthetic world's seed (real sources do not use it).
-  # splits: number of items per split (labeled frames, 3-frame snippets, test frames, odometry frames).
+  # splits: number of items per split (labeled frames, 3-frame snippets, test frames, odometry frames;
+  #   probe: 3-frame snippets WITH depth and labels for the semantic-consistency diagnostic, never trained on).
   # options: source-specific settings, checked by the source (profiles/paper.yaml shows the real adapters').
+  #   synthetic: snippet_skip (cs, k: 10 Hz video frames between snippet frames, default 1, i.e. 0.5-1 m),
+  #   frame_skip (sn, sun: 30 fps frames between snippet frames, default 10); both apply to snippets and probe.
   cs:              # Cityscapes stand-in: city streets, 11 classes, busy with cars and pedestrians
     source: synthetic
     root: null
     height: 64
     width: 128
     seed: 11
-    splits: {train: 320, snippets: 320, test: 64}
+    splits: {train: 320, snippets: 320, test: 64, probe: 32}
     options: {}
   k:               # KITTI stand-in: rural roads, same 11 classes, another look (Cityscapes -> KITTI gap)
     source: synthetic
@@ -26,7 +29,7 @@ datasets:          # cs, k, sn, sun; experiments name them
     height: 64
     width: 192
     seed: 12
-    splits: {snippets: 320, test: 64, odom_09: 96, odom_10: 96}
+    splits: {snippets: 320, test: 64, odom_09: 96, odom_10: 96, probe: 32}
     options: {}
   sn:              # ScanNet stand-in: indoor rooms, 20 classes, hand-held camera
     source: synthetic
@@ -34,7 +37,7 @@ datasets:          # cs, k, sn, sun; experiments name them
     height: 64
     width: 128
     seed: 13
-    splits: {train: 320, snippets: 320, test: 64}
+    splits: {train: 320, snippets: 320, test: 64, probe: 32}
     options: {}
   sun:             # SUN RGB-D stand-in: indoor rooms in another style, 37 classes (19 shared with sn)
     source: synthetic

@@ -8,14 +8,15 @@ device: auto       # auto = CUDA when present, else CPU
 datasets:
   # source: synthetic (a rendered stand-in world of the same name) or a real adapter:
   #   kitti_raw | cityscapes | scannet | sunrgbd, reading `root` (see README, "Real datasets").
-  # splits: number of items per split (labeled frames, 3-frame snippets, test frames, odometry frames).
+  # splits: number of items per split (labeled frames, 3-frame snippets, test frames, odometry frames;
+  #   probe: 3-frame snippets WITH depth and labels for the semantic-consistency diagnostic, never trained on).
   cs:              # Cityscapes stand-in: city streets, 11 classes, busy with cars and pedestrians
     source: synthetic
     root: null
     height: 32
     width: 64
     seed: 11
-    splits: {train: 8, snippets: 8, test: 4}
+    splits: {train: 8, snippets: 8, test: 4, probe: 2}
     options: {}
   k:               # KITTI stand-in: rural roads, same 11 classes, another look (Cityscapes -> KITTI gap)
     source: synthetic
@@ -23,7 +24,7 @@ datasets:
     height: 32
     width: 96
     seed: 12
-    splits: {snippets: 8, test: 4, odom_09: 10, odom_10: 10}
+    splits: {snippets: 8, test: 4, odom_09: 10, odom_10: 10, probe: 2}
     options: {}
   sn:              # ScanNet stand-in: indoor rooms, 20 classes, hand-held camera
     source: synthetic
@@ -31,7 +32,7 @@ datasets:
     height: 32
     width: 64
     seed: 13
-    splits: {train: 8, snippets: 8, test: 4}
+    splits: {train: 8, snippets: 8, test: 4, probe: 2}
     options: {}
   sun:             # SUN RGB-D stand-in: indoor rooms in another style, 37 classes (19 shared with sn)
     source: synthetic

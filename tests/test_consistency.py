@@ -153,3 +153,62 @@ def test_meter_quantiles_and_empty_results():
     assert meter.motion_quantile(0.5) == pytest.approx(5.0, abs=MOTION_BIN / 2)
     assert meter.motion_quantile(0.9) == pytest.approx(9.0, abs=MOTION_BIN / 2)
     assert meter.result()["disagree"] == 0.0 and math.isnan(meter.result()["target_right"])
+
+
+def test_evaluator_scores_the_teacher_on_the_probe_split(tmp_path, tiny_data, tiny_params):
+    """evaluate_consistency on a rendered probe split equals the diagnostic applied by hand to the same frames
+    (sky at infinity), and adds nothing when the test data has no probe split."""
+    import numpy as np
+
+    from bss.config import load_params
+    from bss.data.snippets import PreparedSplit, read_manifest
+    from bss.evaluate.experiment import Setting, evaluate_consistency
+    from bss.nets import build_model, load_model, save_model
+
+    cfg = {"num_classes": 11, "width": 0.0625}
+    torch.manual_seed(0)  # an untrained teacher: wrong often enough that every count has pixels
+    save_model(tmp_path / "sup" / "seg.pt", build_model("adapnet", **cfg), "adapnet", cfg)
+    data = tiny_data("k", splits={"test": 2, "probe": 2}, height=32, width=96)
+    sizes = {k: v["count"] for k, v in read_manifest(data)["splits"].items()}
+    setting = Setting("cs2k", data, sizes, "cs", "k", load_params(tiny_params({"device": "cpu"})).evaluate,
+                      torch.device("cpu"), tmp_path / "out", tmp_path / "fig")
+    with torch.inference_mode():
+        section = evaluate_consistency(setting, {"sup": tmp_path / "sup", "boot": None})
+        model, _ = load_model(tmp_path / "sup" / "seg.pt", arch="adapnet", map_location="cpu")
+        model.eval()
+        meter = ConsistencyMeter(32, 96)
+        split = PreparedSplit(data, "probe")
+        for i in range(len(split)):
+            s = split[i]
+            teacher = model(torch.from_numpy(s.images).permute(0, 3, 1, 2).float() / 255)[0].argmax(1)
+            depth = torch.from_numpy(np.where(s.depth > 0, s.depth, np.inf))
+            meter.update(snippet_consistency(depth, torch.from_numpy(s.poses), torch.from_numpy(s.intrinsics),
+                                             torch.from_numpy(s.labels), teacher))
+    expected = meter.result()
+    assert section.metrics["n_probe"] == 2 and section.info["pixels"] == expected["pixels"] > 0
+    for key in ("disagree", "target_right", "neighbour_right", "gain", "warp_error"):
+        assert section.metrics[f"consistency_{key}"] == pytest.approx(expected[key])
+    assert section.metrics["probe_motion_px_median"] == expected["motion_px_median"] > 0
+    assert expected["outvoted"] > 0 and set(section.info["metrics"]) <= set(section.metrics)
+    setting = Setting("cs2k", data, {"test": 2}, "cs", "k", setting.cfg, setting.device, setting.out_dir,
+                      setting.fig_dir)
+    empty = evaluate_consistency(setting, {"sup": tmp_path / "sup", "boot": None})
+    assert empty.metrics == {} and empty.checkpoints == {}
+
+
+def test_report_table_appears_only_with_probe_metrics():
+    from bss.report import tables
+
+    info = {"test": "k", "data": {"dataset": "k", "source": "synthetic", "width": 192, "height": 64, "n_test": 64}}
+    metrics = {"n_probe": 32, "probe_motion_px_median": 2.13, "probe_motion_px_p90": 7.0,
+               "consistency_disagree": 13.44, "consistency_target_right": 28.8, "consistency_neighbour_right": 28.9,
+               "consistency_gain": 0.1, "consistency_vote_gain": -3.25}
+    assert tables.consistency_table({"cs2cs": {"metrics": {"n_test": 4}, "info": {}}}) is None
+    reports = {"cs2k": {"metrics": metrics, "info": info}, "cs2cs": {"metrics": {"n_test": 4}, "info": {}}}
+    table = tables.consistency_table(reports)
+    row = table.frame.iloc[0]
+    assert len(table.frame) == 1 and row["Method"] == "cs2k: teacher (sup)" and row["Test"] == "k"
+    assert (row["Snippets"], row["Motion px (median)"], row["Disagree %"], row["Gain pp"]) == (32, 2.1, 13.4, 0.1)
+    cells = [c.strip() for c in table.markdown.splitlines()[2].split("|")]
+    assert "+0.1" in cells and "-3.2" in cells and "—" in cells  # signed gains; absent metrics a dash
+    assert [t.name for t in tables.build_tables(reports)][-1] == "consistency"

@@ -22,6 +22,7 @@ from bss.config import EvalConfig
 from bss.data.classes import CLASSES
 from bss.data.snippets import PreparedSplit, read_manifest
 from bss.evaluate import class_slug
+from bss.evaluate import consistency
 from bss.evaluate import depth as depth_eval
 from bss.evaluate import odometry
 from bss.evaluate.baselines import ConstantDepth, ConstantVelocity, ZeroMotion
@@ -33,6 +34,7 @@ from bss.report import figures
 # Inference batch; results do not depend on it (eval mode: BatchNorm uses its running statistics).
 BATCH = 8
 ODOMETRY_SPLITS = {"09": "odom_09", "10": "odom_10"}
+PROBE_SPLIT = "probe"  # labelled snippets of the consistency diagnostic (bss.data.sources)
 MODEL_NAMES = {"sup": "supervised", "boot": "bootstrapped", "self": "self-supervised only"}
 # Baselines need no checkpoint, so they are scored on every split the networks are; info.json says what each is.
 DEPTH_BASELINES = {"const": "constant depth: the same depth at every pixel, which the per-image median scaling "
@@ -109,7 +111,7 @@ def evaluate_experiment(exp: str, data_dir, folders: Mapping[str, Path | None], 
             "device": str(device), "checkpoints": {}, "widths": {}, "figures": []}
     with torch.inference_mode():
         for key, evaluate in (("segmentation", evaluate_segmentation), ("depth", evaluate_depth),
-                              ("odometry", evaluate_odometry)):
+                              ("odometry", evaluate_odometry), ("consistency", evaluate_consistency)):
             section = evaluate(setting, folders)
             metrics.update(section.metrics)
             info[key] = section.info
@@ -203,6 +205,69 @@ def evaluate_odometry(s: Setting, folders: Mapping[str, Path | None]) -> Section
             section.metrics[f"{name}_ate{seq}_std"] = stats["std"]
             section.metrics[f"n_ate{seq}"] = stats["n"]
         section.info["sequences"][seq] = {"split": split, "frames": s.sizes[split]}
+    return section
+
+
+def evaluate_consistency(s: Setting, folders: Mapping[str, Path | None]) -> Section:
+    """Can L_sc (eq. 4) teach? The supervised (teacher) net's labels across the frames of the "probe" snippets,
+    warped with the true depth and poses (bss.evaluate.consistency); nothing when the test data has no probe."""
+    section = Section(info={})
+    if PROBE_SPLIT not in s.sizes:
+        return section
+    split = PreparedSplit(s.data_dir, PROBE_SPLIT)
+    if not (split.fields["depth"] and split.fields["labels"] and split.fields["poses"] and split.depth_at_image_size):
+        raise ValueError(f"{s.data_dir}: split {PROBE_SPLIT!r} needs depth at image size, labels and poses for "
+                         f"the consistency diagnostic; it has {split.fields}")
+    models, _ = section.load({"sup": folders["sup"]}, "seg.pt", "adapnet", s.device)
+    spec = eval_spec(s.supervised, s.test)
+    labels = SegmentationMeter(spec, s.device)  # only its class mappings: teacher and truth in test classes
+    # The synthetic worlds write depth 0 exactly where a ray hits nothing (the sky): a point at infinity.
+    sky_at_infinity = read_manifest(s.data_dir)["source"] == "synthetic"
+    height, width = split[0].images.shape[1:3]
+    meter = consistency.ConsistencyMeter(height, width)
+    for i in range(len(split)):
+        sample = split[i]
+        images = torch.from_numpy(sample.images).permute(0, 3, 1, 2).float().to(s.device) / 255.0
+        teacher = labels.map_pred(models["sup"](images)[0].argmax(dim=1))  # (T, H, W), main output
+        gt = labels.map_gt(torch.from_numpy(sample.labels).to(s.device))
+        depth = torch.from_numpy(sample.depth).to(s.device)
+        if sky_at_infinity:
+            depth = torch.where(depth > 0, depth, torch.inf)
+        meter.update(consistency.snippet_consistency(depth, torch.from_numpy(sample.poses).to(s.device),
+                                                     torch.from_numpy(sample.intrinsics).to(s.device), gt, teacher))
+    result = meter.result()
+    names = {"disagree": "consistency_disagree", "target_right": "consistency_target_right",
+             "neighbour_right": "consistency_neighbour_right", "gain": "consistency_gain",
+             "warp_error": "consistency_warp_error", "outvoted": "consistency_outvoted",
+             "vote_target_right": "consistency_vote_target_right",
+             "vote_neighbours_right": "consistency_vote_neighbours_right", "vote_gain": "consistency_vote_gain",
+             "motion_px_median": "probe_motion_px_median", "motion_px_p90": "probe_motion_px_p90"}
+    section.metrics = {metric: result[key] for key, metric in names.items() if not np.isnan(result[key])}
+    section.metrics["n_probe"] = len(split)
+    section.info = {"split": PROBE_SPLIT, "snippets": len(split), "pixels": int(result["pixels"]),
+                    "model": "sup (the frozen teacher of stage 2)", "mapping": spec.note,
+                    "sky": "depth 0 warped as at infinity (rotation only)" if sky_at_infinity else
+                    "depth 0 = no measurement, not counted",
+                    "pairs": "t1<-t2, t2<-t1, t2<-t3, t3<-t2: the neighbour's teacher labels warped into the "
+                             "target with the true depth and poses (nearest neighbour), no outlier mask",
+                    "metrics": {
+                        "consistency_disagree": "% of valid, ground-truth-labelled target pixels where the "
+                                                "target's and the warped neighbour's teacher labels differ",
+                        "consistency_target_right": "% of those disagreeing pixels where the target's label is right",
+                        "consistency_neighbour_right": "% of them where the warped neighbour's label is right",
+                        "consistency_gain": "neighbour_right - target_right, percent points; nearly 0 by "
+                                            "construction (each correspondence counts in both directions)",
+                        "consistency_warp_error": "% of labelled pixels where the warped neighbour's ground "
+                                                  "truth differs from the target's (occlusion, movers, sampling)",
+                        "consistency_outvoted": "% of middle-frame labelled pixels valid in both warps where "
+                                                "both neighbours agree with each other, not with the target",
+                        "consistency_vote_target_right": "% of outvoted pixels where the target's label is right",
+                        "consistency_vote_neighbours_right": "% of outvoted pixels where the neighbours' label "
+                                                             "is right",
+                        "consistency_vote_gain": "vote_neighbours_right - vote_target_right, percent points: "
+                                                 "> 0 when L_sc's pull on a middle frame is towards the truth",
+                        "probe_motion_px_median": "median image motion |p' - p| of the labelled valid pixels, px",
+                        "probe_motion_px_p90": "its 90th percentile, px"}}
     return section
 
 

@@ -220,9 +220,49 @@ def table4(reports: dict) -> Table:
                  _made_from(reports, ["cs2k"], paper.PAPER_DATA["table4"]) + [note])
 
 
+# Columns of the consistency diagnostic: header -> (metric key, digits, signed).
+CONSISTENCY_COLUMNS = {
+    "Snippets": ("n_probe", 0, False), "Motion px (median)": ("probe_motion_px_median", 1, False),
+    "Motion px (p90)": ("probe_motion_px_p90", 1, False), "Disagree %": ("consistency_disagree", 1, False),
+    "Target right %": ("consistency_target_right", 1, False),
+    "Neighbour right %": ("consistency_neighbour_right", 1, False), "Gain pp": ("consistency_gain", 1, True),
+    "Outvoted %": ("consistency_outvoted", 1, False),
+    "Vote: target right %": ("consistency_vote_target_right", 1, False),
+    "Vote: neighbours right %": ("consistency_vote_neighbours_right", 1, False),
+    "Vote gain pp": ("consistency_vote_gain", 1, True), "Warp error %": ("consistency_warp_error", 1, False)}
+
+
+def consistency_table(reports: dict) -> Table | None:
+    """Diagnostic (not in the paper): can L_sc teach? The teacher's labels across each test dataset's probe
+    snippets (bss.evaluate.consistency); None when no experiment was evaluated on a probe split."""
+    exps = [e for e in sorted(reports) if "n_probe" in reports[e]["metrics"]]
+    if not exps:
+        return None
+    csv_rows, md_rows = [], []
+    for exp in exps:
+        metrics = reports[exp]["metrics"]
+        head = {"Method": f"{exp}: teacher (sup)", "Test": reports[exp]["info"].get("test", MISSING)}
+        values = {h: (metrics.get(key), digits, signed) for h, (key, digits, signed) in CONSISTENCY_COLUMNS.items()}
+        csv_rows.append({**head, **{h: _num(v, d) for h, (v, d, _) in values.items()}})
+        md_rows.append({**head, **{h: _fmt(_num(v, d), d, signed) for h, (v, d, signed) in values.items()}})
+    notes = [f"ours — {describe_data(e, reports[e]['info'])}" for e in exps] + [
+        "the frozen teacher's labels of each probe snippet frame and of its neighbours warped into it with the "
+        "TRUE depth and poses (t1<-t2, t2<-t1, t2<-t3, t3<-t2; no outlier mask), on valid ground-truth-labelled "
+        "pixels; Disagree: % of them; Target / Neighbour right: % of the disagreeing ones",
+        "Gain = Neighbour right - Target right is nearly 0 by construction (each disagreement counts once in "
+        "each direction); the Vote columns are what L_sc can teach: middle-frame pixels where both warped "
+        "neighbours agree against the target, and who is right there (Vote gain > 0: towards the truth)",
+        "Warp error: % of pixels where the warped neighbour's ground truth differs from the target's "
+        "(occlusion, moving objects, nearest-neighbour sampling)"]
+    return Table("consistency", "Diagnostic — can semantic consistency teach? (probe snippets, not in the paper)",
+                 pd.DataFrame(csv_rows), _markdown(pd.DataFrame(md_rows)), notes)
+
+
 def build_tables(reports: dict) -> list[Table]:
-    """All four tables from loaded reports (see load_reports)."""
-    return [table1(reports), table2(reports), table3(reports), table4(reports)]
+    """All four tables from loaded reports (see load_reports), and the consistency diagnostic where evaluated."""
+    diagnostic = consistency_table(reports)
+    return [table1(reports), table2(reports), table3(reports), table4(reports)] + (
+        [diagnostic] if diagnostic is not None else [])
 
 
 def table_markdown(table: Table) -> str:
