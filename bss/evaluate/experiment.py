@@ -2,7 +2,8 @@
 (optionally) the self-supervised-only model on the test dataset's prepared splits.
 
 Segmentation on split "test" (sup vs boot); depth on "test_depth" when present, else "test" (sup, self,
-boot); ATE on "odom_09" / "odom_10" when present (boot and self pose nets). Trivial baselines
+boot); ATE on "odom_09" / "odom_10" when present (boot and self pose nets); the semantic-consistency diagnostic
+on "probe" when present (the sup teacher, bss.evaluate.consistency). Trivial baselines
 (bss.evaluate.baselines) go through the same code beside them, so that every learned number has a floor next
 to it: constant depth ("const"), zero motion ("zero") and constant velocity ("cv"). Each evaluator is one
 function that loads its checkpoints, scores them and draws its figure, returning a Section; evaluate_experiment
