@@ -15,10 +15,12 @@ of those pixels (|p' - p| in pixels), and where the warped neighbour's ground-tr
 target's (the warp's own error: occlusions, moving objects, sampling), which bounds how right a warped
 label can be.
 
-Summed over both directions of every pair, the target-vs-neighbour comparison is nearly symmetric by
-construction: a correspondence (p in t, p' in t') whose labels disagree is counted once with t as target and
-once with t' as target, so "target right" and "neighbour right" come out nearly equal whoever is right; only
-pixels visible in one direction (image borders, occlusions, nearest-neighbour rounding) tell them apart.
+Summed over both directions of every pair, the target-vs-neighbour comparison is symmetric for true
+correspondences: one (p in t, p' in t') whose labels disagree is counted once with t as target and once with
+t' as target, so it adds to "target right" and "neighbour right" alike whoever is right. Where the warp itself
+is wrong (the target's surface hidden in the neighbour, moving objects, rounding) the neighbour's label belongs
+to another surface, so those pixels count for the target: the directed gain is <= 0 up to noise, and falls
+as the spacing (and with it the warp error) grows.
 L_sc is symmetric too (both frames' segmentations receive its gradient), so by itself it moves disagreeing
 labels towards each other, not towards the truth. What is not symmetric is the VOTE of a middle frame: it has
 a neighbour on each side, and where both warped neighbours agree with each other but not with it, L_sc pulls

@@ -256,8 +256,9 @@ def evaluate_consistency(s: Setting, folders: Mapping[str, Path | None]) -> Sect
                                                 "target's and the warped neighbour's teacher labels differ",
                         "consistency_target_right": "% of those disagreeing pixels where the target's label is right",
                         "consistency_neighbour_right": "% of them where the warped neighbour's label is right",
-                        "consistency_gain": "neighbour_right - target_right, percent points; nearly 0 by "
-                                            "construction (each correspondence counts in both directions)",
+                        "consistency_gain": "neighbour_right - target_right, percent points; <= 0 up to noise: "
+                                            "true correspondences count in both directions alike, and the "
+                                            "warp's errors (occlusion, movers) count for the target",
                         "consistency_warp_error": "% of labelled pixels where the warped neighbour's ground "
                                                   "truth differs from the target's (occlusion, movers, sampling)",
                         "consistency_outvoted": "% of middle-frame labelled pixels valid in both warps where "

@@ -249,9 +249,10 @@ def consistency_table(reports: dict) -> Table | None:
         "the frozen teacher's labels of each probe snippet frame and of its neighbours warped into it with the "
         "TRUE depth and poses (t1<-t2, t2<-t1, t2<-t3, t3<-t2; no outlier mask), on valid ground-truth-labelled "
         "pixels; Disagree: % of them; Target / Neighbour right: % of the disagreeing ones",
-        "Gain = Neighbour right - Target right is nearly 0 by construction (each disagreement counts once in "
-        "each direction); the Vote columns are what L_sc can teach: middle-frame pixels where both warped "
-        "neighbours agree against the target, and who is right there (Vote gain > 0: towards the truth)",
+        "Gain = Neighbour right - Target right is <= 0 up to noise by construction (a true correspondence counts "
+        "once in each direction; the warp's own errors count for the target); the Vote columns are what L_sc "
+        "can teach: middle-frame pixels where both warped neighbours agree against the target, and who is right "
+        "there (Vote gain > 0: towards the truth)",
         "Warp error: % of pixels where the warped neighbour's ground truth differs from the target's "
         "(occlusion, moving objects, nearest-neighbour sampling)"]
     return Table("consistency", "Diagnostic — can semantic consistency teach? (probe snippets, not in the paper)",
