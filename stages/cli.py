@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 from typing import Callable
 
-from bss.train.loop import NonFiniteLossError
+from bss.errors import NonFiniteLossError  # not bss.train.loop: no stage needs torch for this
 
 # ConfigError, DatasetError, CheckpointError and PreparedDataError are ValueErrors; DiskFullError and the
 # FileNotFoundErrors of missing inputs are OSErrors; KeyError names a missing split or key.

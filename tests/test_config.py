@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from bss import config
+from bss import params_yaml
 from bss.config import ConfigError, LossWeights, load_params, parse_params
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -162,7 +162,7 @@ def test_numbers_read_as_dvc_reads_them():
              "0x1F", "0b101", "1_000", "1_0.5", "1:30", "-.inf", ".inf", "abc", "1e", "null"]
     reader = ruamel.YAML(typ="safe", pure=True)
     for text in texts:
-        ours = yaml.load(f"x: {text}", Loader=lambda stream: config._ParamsLoader(stream, "t.yaml"))["x"]
+        ours = yaml.load(f"x: {text}", Loader=lambda stream: params_yaml._ParamsLoader(stream, "t.yaml"))["x"]
         theirs = reader.load(f"x: {text}")["x"]
         assert (ours, type(ours)) == (theirs, type(theirs)), text
 

@@ -34,16 +34,13 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, Dataset, Sampler
 from tqdm import tqdm
 
+from bss.errors import NonFiniteLossError  # defined apart so that stages/cli.py need not import torch
 from bss.io import atomic_write
 from bss.io import file_record, file_sha256, write_json  # noqa: F401  (re-exported: the stages' trainers use them)
 from bss.nets import to_device
 
 LossFn = Callable[[Mapping[str, nn.Module], dict], tuple[torch.Tensor, Mapping[str, torch.Tensor]]]
 CHECKPOINT = "last.pt"
-
-
-class NonFiniteLossError(RuntimeError):
-    """A loss term became NaN or infinite; the message names the term, the step and the kept checkpoint."""
 
 
 @dataclass(frozen=True)
