@@ -6,7 +6,8 @@ A record is one (seed, experiment) result: `{"seed": int, "exp": "cs2k", "run": 
 of a commit before it, that is a replicate of HEAD's run: the same params but `seed`, and the same code (the
 hashes of the stages' source dependencies, those no stage writes). So the seeds survive a commit that changes
 no dependency (the seed tables themselves, the README), and an experiment of other code or params is left
-out. The rest are pure functions of the records.
+out. `run_seeds` runs the seeds that have no such run yet as DVC experiments (`make seeds`, stages/seeds.py);
+the rest are pure functions of the records.
 
 A claimed gain holds when the mean over >= 3 seeds of the per-seed gain exceeds the gains' standard
 deviation (the sample one, n - 1): on this project's short default schedule, changing only one stage's seed
@@ -16,8 +17,11 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import math
 import statistics
+import subprocess
+import sys
 from dataclasses import dataclass
 from pathlib import PurePosixPath
 from typing import Any, Iterable
@@ -166,6 +170,70 @@ def records_from_exp_show(show: Any, metrics_dir: str = "reports/metrics") -> li
     for r in records:
         first.setdefault((r["seed"], r["exp"]), r)
     return sorted(first.values(), key=lambda r: (r["exp"], r["seed"]))
+
+
+# ---------------------------------------------------------------- running the seeds (`make seeds`)
+
+def dvc(*args: str, capture: bool = False) -> subprocess.CompletedProcess:
+    """Run DVC from this interpreter's environment (the venv's DVC whatever PATH says)."""
+    return subprocess.run([sys.executable, "-m", "dvc", *args], text=True,
+                          stdout=subprocess.PIPE if capture else None)
+
+
+def exp_show(commits: int) -> list:
+    """`dvc exp show --json` of the finished experiments of HEAD and the commits before it (queued and
+    failed ones left out)."""
+    done = dvc("exp", "show", "--json", "-n", str(commits), "--hide-queued", "--hide-failed", "--hide-workspace",
+               capture=True)
+    if done.returncode != 0:
+        raise ChildProcessError(f"dvc exp show --json failed (exit {done.returncode}); its message is above")
+    return json.loads(done.stdout)
+
+
+def check_committed(outputs: list[str]) -> None:
+    """Refuse to run seeds unless HEAD holds the code, params and results of seed 0: an experiment runs the
+    working tree's tracked files, so an uncommitted change would differ between seed 0 and the others."""
+    git = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], text=True,
+                         stdout=subprocess.PIPE)
+    if git.returncode != 0:
+        raise ValueError("`git status` failed (its message is above); run it in the project's checkout")
+    status = git.stdout.splitlines()
+    # The seed tables themselves may be committed and rewritten; no stage reads them.
+    changed = [line[3:] for line in status if line[3:] not in outputs]
+    if changed:
+        raise ValueError(f"uncommitted changes to {', '.join(changed[:5])}"
+                         f"{' ...' if len(changed) > 5 else ''}; the other seeds would run them while seed 0 is "
+                         "HEAD's committed run: commit first")
+    if dvc("status", "--quiet").returncode != 0:
+        raise ValueError("`dvc status` says the pipeline is not up to date with HEAD, so HEAD's "
+                         "reports/metrics are not seed 0's results of this code: run `make repro`, commit "
+                         "dvc.lock and reports/, then rerun")
+
+
+def run_seeds(new: list[int], commits: int, outputs: list[str]) -> list[dict]:
+    """Run each seed of `new` that HEAD's code and params have no run of yet as the DVC experiment `seedN`
+    (`dvc exp run --temp -n seedN -S seed=N`), one at a time; then the records of every seed found
+    (:func:`records_from_exp_show` of HEAD and the `commits` - 1 commits before it). `outputs`: the seed
+    tables, the only files that may differ from HEAD.
+
+    Sequential `--temp` runs rather than `dvc exp run --queue` + `dvc queue start`: they stop at the first
+    failing seed with its log on the terminal, where the queue's background workers need polling and log
+    fetching.
+    """
+    if new:
+        check_committed(outputs)
+    have = records_from_exp_show(exp_show(commits))
+    if not have:
+        raise ValueError("dvc exp show: HEAD has no reports/metrics/<exp>.json; run `make repro` and commit")
+    done = {r["seed"] for r in have}
+    for seed in new:
+        if seed in done:
+            print(f"seeds: seed {seed} has a run of this code and params already: kept")
+            continue
+        if dvc("exp", "run", "--temp", "-n", f"seed{seed}", "-S", f"seed={seed}").returncode != 0:
+            raise ChildProcessError(f"dvc exp run for seed {seed} failed; its log is above (the seeds done "
+                                    "before it are kept: rerunning the same command resumes)")
+    return records_from_exp_show(exp_show(commits))
 
 
 # ---------------------------------------------------------------- tables
