@@ -89,6 +89,9 @@ def test_option_and_layout_errors(cs_root, tmp_path):
         cityscapes.cityscapes_splits("cs", config(tmp_path / "missing_root", {"train": 1}))
     with pytest.raises(DatasetError, match=r"gtFine/train.*folder not found"):
         cityscapes.cityscapes_splits("cs", config(tmp_path, {"train": 1}))
+    (tmp_path / "gtFine" / "train" / "aachen").mkdir(parents=True)  # a city with no label files
+    with pytest.raises(DatasetError, match=r"gtFine/train: no <city>/\*_gtFine_labelIds\.png files"):
+        cityscapes.cityscapes_splits("cs", config(tmp_path, {"train": 1}))
 
 
 def test_broken_camera_json_and_label_png_name_the_file(cs_root, tmp_path):

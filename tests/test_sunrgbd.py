@@ -6,6 +6,7 @@ import pickle
 import h5py
 import numpy as np
 import pytest
+import scipy.io
 
 from bss.config import ConfigError, DatasetConfig
 from bss.data import sunrgbd
@@ -78,6 +79,11 @@ def test_errors_name_the_file_and_key(sun_root, tmp_path):
         sunrgbd.sunrgbd_splits("sun", config(sun_root, {"train": 1}, seg_mat=str(short)))
     with pytest.raises(DatasetError, match="nowhere"):
         sunrgbd.sunrgbd_splits("sun", config(tmp_path / "nowhere", {"train": 1}))
+    other = tmp_path / "allsplit.mat"  # a split list of folders that SUNRGBDMeta does not have
+    scipy.io.savemat(str(other), {"alltrain": np.array(["SUNRGBD/kv1/elsewhere"], dtype=object)[None],
+                                  "alltest": np.array(["SUNRGBD/kv1/elsewhere"], dtype=object)[None]})
+    with pytest.raises(DatasetError, match=r"allsplit\.mat: no frame folder of alltrain matches a frame of SUNRGBDMeta"):
+        sunrgbd.sunrgbd_splits("sun", config(sun_root, {"train": 1}, split_mat=str(other)))
 
 
 def test_prepare_through_write_prepared(sun_root, tmp_path):

@@ -20,7 +20,7 @@ import numpy as np
 from bss.data.classes import CITYSCAPES_11, CITYSCAPES_ID_TO_11, lut
 from bss.config import ConfigError
 from bss.data.realio import (DatasetError, check_options, check_splits, existing_dir, existing_file, int_option, limit,
-                             read_png, read_rgb, resize_frame, resize_nearest)
+                             nonempty, read_png, read_rgb, resize_frame, resize_nearest)
 from bss.data.snippets import Sample, SplitSource
 
 SOURCE = "cityscapes"
@@ -120,9 +120,7 @@ def list_labeled(root: Path, split: str) -> list[tuple[str, str, str]]:
     folder = existing_dir(root / "gtFine" / split, f"Cityscapes gtFine/{split}/<city>/*_gtFine_labelIds.png")
     suffix = "_gtFine_labelIds.png"
     refs = [(split, p.parent.name, p.name[: -len(suffix)]) for p in sorted(folder.glob(f"*/*{suffix}"))]
-    if not refs:
-        raise DatasetError(f"{folder}: no <city>/*{suffix} files")
-    return refs
+    return nonempty(refs, f"{folder}: no <city>/*{suffix} files")
 
 
 def cityscapes_splits(ds: str, cfg) -> tuple[tuple[str, ...], dict[str, SplitSource]]:

@@ -71,6 +71,13 @@ def existing_file(path: str | Path, what: str) -> Path:
     return path
 
 
+def nonempty(items: list, message: str) -> list:
+    """`items` as listed from a dataset's files, or DatasetError(message) when the listing found none."""
+    if not items:
+        raise DatasetError(message)
+    return items
+
+
 def read_lines(path: str | Path, what: str) -> list[str]:
     """Non-empty stripped lines of a text file (split lists)."""
     text = existing_file(path, what).read_text()

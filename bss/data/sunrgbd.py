@@ -22,7 +22,7 @@ import scipy.io
 
 from bss.data.classes import NYU40_TO_SUNRGBD37, SUNRGBD_37, lut
 from bss.data.realio import (DatasetError, check_options, check_splits, existing_dir, existing_file, limit,
-                             read_matrix, read_png, read_rgb, resize_frame, resize_nearest)
+                             nonempty, read_matrix, read_png, read_rgb, resize_frame, resize_nearest)
 from bss.data.snippets import Sample, SplitSource
 
 SOURCE = "sunrgbd"
@@ -117,9 +117,7 @@ def split_frames(frames: list[tuple[int, str, str]], split_path: Path, split: st
     key = _SPLIT_KEY[split]
     wanted = {_relative(p) for p in _loadmat(existing_file(split_path, "allsplit.mat of the toolbox"), key)}
     refs = [frame for frame in frames if str(Path(frame[1]).parent.parent) in wanted]
-    if not refs:
-        raise DatasetError(f"{split_path}: no frame folder of {key} matches a frame of SUNRGBDMeta")
-    return refs
+    return nonempty(refs, f"{split_path}: no frame folder of {key} matches a frame of SUNRGBDMeta")
 
 
 def sunrgbd_splits(ds: str, cfg) -> tuple[tuple[str, ...], dict[str, SplitSource]]:
