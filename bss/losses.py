@@ -36,19 +36,9 @@ from bss.geometry import (
     scale_intrinsics,
     valid_mask,
 )
-from bss.loss_equations import (
-    SSIM_C1,
-    SSIM_C2,
-    _check_like,
-    depth_prior_loss,
-    outlier_loss,
-    photometric_loss,
-    semantic_consistency_loss,
-    semantic_prior_loss,
-    smoothness_loss,
-    ssim,
-    ssim_loss,
-)
+# The per-equation losses, re-exported (see __all__): bss.losses is where the training code and tests import them.
+from bss.loss_equations import (SSIM_C1, SSIM_C2, _check_like, depth_prior_loss, outlier_loss, photometric_loss,
+                                semantic_consistency_loss, semantic_prior_loss, smoothness_loss, ssim, ssim_loss)
 
 __all__ = [
     "SSIM_C1",

@@ -29,18 +29,8 @@ from bss.data.snippets import MANIFEST, SnippetDataset, read_manifest
 from bss.nets import build_model, save_model
 from bss.nets.adapnet import LOSS_WEIGHTS
 from bss.nets.dispnet import MAX_DEPTH
-from bss.train.loop import (
-    TrainResult,
-    close_runtime,
-    config_fingerprint,
-    finish_state,
-    state_dir_for,
-    file_record,
-    file_sha256,
-    init_runtime,
-    train,
-    write_json,
-)
+from bss.train.loop import (TrainResult, close_runtime, config_fingerprint, file_record, file_sha256, finish_state,
+                            init_runtime, state_dir_for, train, write_json)
 
 TERMS = ("depth", "segmentation")
 
