@@ -87,7 +87,7 @@ bootstrap:         # stage 2: the student fine-tunes the supervised nets beside 
 selfsup:           # the Table III ablation: depth and ego-motion from scratch, on the bootstrapped run's snippets
   steps: 300
   batch_size: 4
-  lr: 0.001        # depth from scratch: far above the student's fine-tuning rate
+  lr: 0.0002       # depth from scratch: far above the student's 5e-5 (docs/training.md: 1e-3 was worse)
   pose_lr: 0.001   # the pose net's own Adam rate
   scale_max: 1.15
   checkpoint_every: 200
