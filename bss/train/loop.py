@@ -10,6 +10,11 @@ the optimizer state and the step, and a resumed run repeats the uninterrupted on
 Under `torchrun --nproc_per_node N` every rank takes its contiguous share B/N of the same global batch and
 DistributedDataParallel averages the gradients, which equals the single-process gradient of the global
 batch's mean loss (up to float summation order, and up to BatchNorm, whose batch statistics are per rank).
+
+Bit-identical weights also need the same float summation order: the loop turns on torch's deterministic
+algorithms (`set_deterministic`), and on CPU the order still depends on the thread count (oneDNN, MKL and
+torch's reductions split work by thread), so a resume state saved under another count is not resumed
+(docs/training.md, "Determinism").
 """
 from __future__ import annotations
 
@@ -81,6 +86,7 @@ def init_runtime(device: str = "auto") -> Runtime:
     """Set up the device, and the process group when launched by torchrun (gloo on CPU, nccl on CUDA)."""
     world_size = int(os.environ.get("WORLD_SIZE", "1"))
     dev = resolve_device(device)
+    set_deterministic(dev)  # before any CUDA work: cuBLAS reads its workspace setting once
     if world_size == 1:
         return Runtime(dev)
     rank, local_rank = int(os.environ["RANK"]), int(os.environ.get("LOCAL_RANK", "0"))
@@ -96,6 +102,22 @@ def close_runtime(runtime: Runtime) -> None:
     """Tear down the process group that `init_runtime` created (no-op for one process)."""
     if runtime.distributed and dist.is_initialized():
         dist.destroy_process_group()
+
+
+def set_deterministic(device: torch.device) -> None:
+    """Deterministic kernels wherever torch has them: same inputs, same bits (docs/training.md, "Determinism").
+
+    On CPU every op of the stages already was deterministic for a fixed thread count (no bit of the networks' or
+    snippet_loss's forward and backward changed when this was turned on); the mode keeps it so by refusing an
+    op without a deterministic kernel, and fills memory from torch.empty with NaN, so that a read of memory left
+    over from an earlier step (set_cpu_allocator keeps freed memory) stops the run with NonFiniteLossError
+    instead of changing its result. On CUDA cuBLAS needs a fixed workspace (CUBLAS_WORKSPACE_CONFIG, read when
+    its handle is created), and the backward of grid_sample, bilinear interpolate and reflection padding has no
+    deterministic CUDA kernel (atomic adds): warn_only names those ops instead of refusing them.
+    """
+    if device.type == "cuda":
+        os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
+    torch.use_deterministic_algorithms(True, warn_only=device.type == "cuda")
 
 
 def set_cpu_threads(workers: int) -> int:
@@ -307,9 +329,10 @@ def _set_aside(ckpt_path: Path, reason: str, runtime: Runtime) -> int:
 
 
 def _resume(ckpt_path: Path, models: Mapping[str, nn.Module], optimizer: torch.optim.Optimizer,
-            fingerprint: str, code: dict[str, str], runtime: Runtime) -> int:
+            fingerprint: str, code: dict[str, str], threads: int | None, runtime: Runtime) -> int:
     """Load the resume state into `models` and `optimizer` and return its step, or return 0 leaving both as
-    they were: when it was saved with other settings or code (ignored), or cannot be used (set aside)."""
+    they were: when it was saved with other settings, code or CPU thread count (ignored), or cannot be used
+    (set aside)."""
     try:
         state = torch.load(ckpt_path, map_location=runtime.device, weights_only=True)
         step = int(state["step"])
@@ -326,6 +349,12 @@ def _resume(ckpt_path: Path, models: Mapping[str, nn.Module], optimizer: torch.o
             changed = sorted(k for k in set(code) | set(saved_code) if code.get(k) != saved_code.get(k))
             print(f"{ckpt_path}: saved by a run of other code ({', '.join(changed[:3])}"
                   f"{' ...' if len(changed) > 3 else ''} changed since); starting from step 0", file=sys.stderr)
+        return 0
+    if state.get("cpu_threads") != threads:
+        # The weights depend on the thread count (module docstring): a resumed run would match neither count's.
+        if runtime.is_main:
+            print(f"{ckpt_path}: saved by a run with {state.get('cpu_threads')} CPU threads, this one has {threads}; "
+                  "starting from step 0", file=sys.stderr)
         return 0
     initial = {name: {k: v.clone() for k, v in m.state_dict().items()} for name, m in models.items()}
     try:
@@ -366,24 +395,26 @@ def train(models: Mapping[str, nn.Module], loss_fn: LossFn, dataset: Dataset, *,
 
     loss_fn(nets, batch) -> (total, terms): `nets` are the models (DDP-wrapped under torchrun), `batch` the
     collated items on the device; terms are unweighted scalars, logged by name. Modes (train/eval) are left
-    as the caller set them. Resumes from `<state_dir>/last.pt` when both its config fingerprint and its code
-    fingerprint (code_fingerprint) match; a state from other settings or code is ignored, an unreadable one
-    set aside (`_resume`). Checkpoints every `checkpoint_every` steps and at the end; a full disk raises
+    as the caller set them. Resumes from `<state_dir>/last.pt` when its config fingerprint, its code
+    fingerprint (code_fingerprint) and its CPU thread count match; a state from other settings, code or thread
+    count is ignored, an unreadable one set aside (`_resume`). Checkpoints every `checkpoint_every` steps and at the end; a full disk raises
     bss.io.DiskFullError and keeps the previous checkpoint.
     """
     runtime = runtime or Runtime(resolve_device("auto"))
     state_dir = Path(state_dir)
     state_dir.mkdir(parents=True, exist_ok=True)
     ckpt_path = state_dir / CHECKPOINT
+    set_deterministic(runtime.device)
+    threads = None  # the CPU thread count the weights depend on; None on CUDA
     if runtime.device.type == "cpu":
-        set_cpu_threads(workers)
+        threads = set_cpu_threads(workers)
         set_cpu_allocator()
     for m in models.values():
         to_device(m, runtime.device)
     optimizer = make_optimizer(models, lr)
 
     code = code_fingerprint(loss_fn)
-    start = _resume(ckpt_path, models, optimizer, fingerprint, code, runtime) if ckpt_path.exists() else 0
+    start = _resume(ckpt_path, models, optimizer, fingerprint, code, threads, runtime) if ckpt_path.exists() else 0
 
     if runtime.distributed:
         # find_unused_parameters: some stages leave a head untrained (e.g. the outlier mask when supervised).
@@ -452,7 +483,7 @@ def train(models: Mapping[str, nn.Module], loss_fn: LossFn, dataset: Dataset, *,
                 flush(done)
             if checkpoint:
                 if runtime.is_main:
-                    _save_atomic({"step": done, "fingerprint": fingerprint, "code": code,
+                    _save_atomic({"step": done, "fingerprint": fingerprint, "code": code, "cpu_threads": threads,
                                   "models": {k: m.state_dict() for k, m in models.items()},
                                   "optimizer": optimizer.state_dict()}, ckpt_path)
                 if runtime.distributed:
