@@ -30,6 +30,7 @@ from bss.geometry import (
     _check,
     backproject,
     bilinear_sample,
+    inverse_warp,
     invert_pose,
     pose_vec2mat,
     project,
@@ -56,6 +57,8 @@ __all__ = [
     "view_synthesis_terms",
     "prior_terms",
     "snippet_loss",
+    "RECON_TERMS",
+    "reconstruction_errors",
 ]
 
 # The weight names of LossWeights, in the paper's order (eqs. 2-8); also the keys of snippet_loss's terms.
@@ -324,3 +327,27 @@ def snippet_loss(batch: SnippetTerms, weights: Any) -> tuple[torch.Tensor, dict[
     terms = {name: found[name] for name in TERM_NAMES if name in found}
     total = sum(float(getattr(weights, name)) * value for name, value in terms.items())
     return total, terms
+
+
+RECON_TERMS = ("recon_error", "recon_identity")  # logged beside the losses, not trained
+
+
+@torch.no_grad()
+def reconstruction_errors(images: torch.Tensor, disp: torch.Tensor, poses: torch.Tensor,
+                          K: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Unweighted full-resolution reconstruction error of the 4 directed pairs, beside not warping at all.
+
+    The trained L_pho is weighted by the outlier mask O, which the optimiser can lower instead of the error;
+    these two numbers show whether the warp itself explains the frames: `recon_error` = mean |I_t - I_t'->t|
+    over valid pixels (V only, no O), `recon_identity` = mean |I_t - I_t'| (the zero-motion warp), both in
+    [0, 1] intensity units, averaged over pairs and colour channels. A warp that learned must be below identity.
+
+    images: (B, 3, 3, H, W); disp: (B, 3, 1, H, W) finest-scale inverse depth; poses: (B, 2, 6); K: (B, 3, 3).
+    """
+    b, h, w = images.shape[0], images.shape[-2], images.shape[-1]
+    target, source = _targets(images).flatten(0, 1), _sources(images).flatten(0, 1)  # (B*4, 3, H, W)
+    depth_t = _targets(1.0 / disp).flatten(0, 1)
+    warped, valid = inverse_warp(source, depth_t, _pair_transforms(poses), K.repeat_interleave(4, 0))
+    error = ((warped - target).abs().mean(dim=1, keepdim=True) * valid).sum(dim=(1, 2, 3))
+    return dict(zip(RECON_TERMS, ((error / valid.sum(dim=(1, 2, 3)).clamp_min(1.0)).mean(),
+                                  (source - target).abs().mean())))

@@ -12,9 +12,9 @@ import torch
 from bss.config import load_params
 from bss.data.classes import CLASSES
 from bss.data.snippets import SnippetDataset
-from bss.losses import TERM_NAMES
+from bss.losses import RECON_TERMS, TERM_NAMES, reconstruction_errors
 from bss.nets import CheckpointError, build_model, load_model, save_model
-from bss.train.bootstrap import RECON_TERMS, BootstrapLoss, PoseWarmupLoss, freeze, reconstruction_errors
+from bss.train.bootstrap import BootstrapLoss, PoseWarmupLoss, freeze
 from bss.train.loop import file_sha256, make_optimizer, train
 from bss.train.supervised import supervised_loss
 

@@ -28,27 +28,15 @@ from torch import nn
 
 from bss.config import BootstrapConfig, LossWeights, ModelsConfig, NetConfig, PoseScheduleConfig, ScheduleConfig
 from bss.data.snippets import MANIFEST, SnippetDataset, read_manifest
-from bss.losses import SnippetTerms, _pair_transforms, _sources, _targets, snippet_loss, view_synthesis_terms
-from bss.geometry import inverse_warp
+from bss.losses import SnippetTerms, reconstruction_errors, snippet_loss, view_synthesis_terms
 from bss.nets import build_model, load_model, save_model, to_device
-from bss.train.loop import (
-    TrainResult,
-    close_runtime,
-    config_fingerprint,
-    finish_state,
-    state_dir_for,
-    file_record,
-    file_sha256,
-    init_runtime,
-    train,
-    write_json,
-)
+from bss.train.loop import (TrainResult, close_runtime, config_fingerprint, file_record, file_sha256, finish_state,
+                            init_runtime, run_record, state_dir_for, train, write_json)
 
 TEACHER_FILES = {"depth": "teacher_depth.pt", "seg": "teacher_seg.pt"}
 STUDENT_FILES = {"depth": "depth.pt", "seg": "seg.pt"}
 TEACHER_JSON = "teacher.json"
 SELFSUP_TERMS = ("photometric", "ssim", "smoothness", "outlier")
-RECON_TERMS = ("recon_error", "recon_identity")  # logged beside the losses, not trained (reconstruction_errors)
 
 
 def freeze(model: nn.Module) -> nn.Module:
@@ -109,7 +97,7 @@ class BootstrapLoss:
 
     nets: {"depth", "pose"[, "seg"]}; batch: SnippetDataset items of 3-frame snippets, images (B, 3, 3, H, W)
     and K (B, 3, 3). Returns snippet_loss's (total, terms) with `weights` (a LossWeights), the terms joined by
-    the untrained :data:`RECON_TERMS`.
+    the untrained :data:`bss.losses.RECON_TERMS`.
     """
 
     weights: Any
@@ -130,27 +118,6 @@ class BootstrapLoss:
                              probs=probs, teacher_disp=teacher_disp, teacher_probs=teacher_probs)
         total, values = snippet_loss(terms, self.weights)
         return total, {**values, **reconstruction_errors(frames, disp[0].detach(), poses.detach(), batch["K"])}
-
-
-@torch.no_grad()
-def reconstruction_errors(images: torch.Tensor, disp: torch.Tensor, poses: torch.Tensor,
-                          K: torch.Tensor) -> dict[str, torch.Tensor]:
-    """Unweighted full-resolution reconstruction error of the 4 directed pairs, beside not warping at all.
-
-    The trained L_pho is weighted by the outlier mask O, which the optimiser can lower instead of the error;
-    these two numbers show whether the warp itself explains the frames: `recon_error` = mean |I_t - I_t'->t|
-    over valid pixels (V only, no O), `recon_identity` = mean |I_t - I_t'| (the zero-motion warp), both in
-    [0, 1] intensity units, averaged over pairs and colour channels. A warp that learned must be below identity.
-
-    images: (B, 3, 3, H, W); disp: (B, 3, 1, H, W) finest-scale inverse depth; poses: (B, 2, 6); K: (B, 3, 3).
-    """
-    b, h, w = images.shape[0], images.shape[-2], images.shape[-1]
-    target, source = _targets(images).flatten(0, 1), _sources(images).flatten(0, 1)  # (B*4, 3, H, W)
-    depth_t = _targets(1.0 / disp).flatten(0, 1)
-    warped, valid = inverse_warp(source, depth_t, _pair_transforms(poses), K.repeat_interleave(4, 0))
-    error = ((warped - target).abs().mean(dim=1, keepdim=True) * valid).sum(dim=(1, 2, 3))
-    return dict(zip(RECON_TERMS, ((error / valid.sum(dim=(1, 2, 3)).clamp_min(1.0)).mean(),
-                                  (source - target).abs().mean())))
 
 
 @dataclass
@@ -290,7 +257,7 @@ def run_bootstrap(*, exp: str, data_dir: str | Path, init_dir: str | Path, teach
             "batchnorm": "student normalises with the supervised running statistics; affine parameters train",
         }
         if runtime.is_main:
-            write_json(out_dir / "config.json", {**config, "device": runtime.device.type})
+            write_json(out_dir / "config.json", {**config, **run_record(runtime, schedule.workers)})
         state_dir = state_dir_for(out_dir)
         if schedule.pose_warmup_steps:
             warm_up_pose(pose, teacher_depth, data, schedule=schedule, weights=weights, seed=seed, state_dir=state_dir,
@@ -338,7 +305,7 @@ def run_selfsup(*, exp: str, data_dir: str | Path, out_dir: str | Path, live_dir
             "init": {"dispnet": file_record(dispnet.init)},
         }
         if runtime.is_main:
-            write_json(out_dir / "config.json", {**config, "device": runtime.device.type})
+            write_json(out_dir / "config.json", {**config, **run_record(runtime, schedule.workers)})
         result = train({"depth": depth, "pose": pose}, BootstrapLoss(weights), data, **_schedule_kwargs(schedule),
                        lr={"depth": schedule.lr, "pose": schedule.pose_lr}, seed=seed,
                        state_dir=state_dir_for(out_dir), live_dir=live_dir, runtime=runtime,

@@ -30,7 +30,7 @@ from bss.nets import build_model, save_model
 from bss.nets.adapnet import LOSS_WEIGHTS
 from bss.nets.dispnet import MAX_DEPTH
 from bss.train.loop import (TrainResult, close_runtime, config_fingerprint, file_record, file_sha256, finish_state,
-                            init_runtime, state_dir_for, train, write_json)
+                            init_runtime, run_record, state_dir_for, train, write_json)
 
 TERMS = ("depth", "segmentation")
 
@@ -129,7 +129,7 @@ def run(*, dataset: str, data_dir: str | Path, out_dir: str | Path, live_dir: st
             "optimizer": "Adam", "batchnorm": "train mode", "dropout": adapnet.dropout,
         }
         if runtime.is_main:
-            write_json(out_dir / "config.json", {**config, "device": runtime.device.type})
+            write_json(out_dir / "config.json", {**config, **run_record(runtime, schedule.workers)})
         result = train({"depth": depth, "seg": seg}, supervised_loss, data, steps=schedule.steps,
                        batch_size=schedule.batch_size, lr=schedule.lr, seed=seed, state_dir=state_dir_for(out_dir),
                        checkpoint_every=schedule.checkpoint_every, log_every=schedule.log_every,
