@@ -42,6 +42,13 @@ def _leaves(*shapes, seed=0):
     return [torch.rand(*shape, dtype=torch.float64, generator=gen).requires_grad_() for shape in shapes]
 
 
+def _gradcheck_masked(loss):
+    """float64 gradcheck of loss(target, warped, valid, mask) in target, warped and mask, V fixed at random."""
+    target, warped, mask = _leaves((2, 2, 3, 4), (2, 2, 3, 4), (2, 1, 3, 4), seed=1)
+    valid = (torch.rand(2, 1, 3, 4, generator=torch.Generator().manual_seed(1)) > 0.3).to(torch.float64)
+    return torch.autograd.gradcheck(lambda a, b, m: loss(a, b, valid, m), (target, warped, mask))
+
+
 def _scalar(value, like):
     return torch.tensor(value, dtype=like.dtype, device=like.device)
 
@@ -115,9 +122,7 @@ class TestPhotometricLoss:
         torch.testing.assert_close(photometric_loss(target, warped, valid), _scalar(0.5, target))
 
     def test_eq2_photometric_gradcheck(self):
-        target, warped, mask = _leaves((2, 2, 3, 4), (2, 2, 3, 4), (2, 1, 3, 4), seed=1)
-        valid = (torch.rand(2, 1, 3, 4, generator=torch.Generator().manual_seed(1)) > 0.3).to(torch.float64)
-        assert torch.autograd.gradcheck(lambda a, b, m: photometric_loss(a, b, valid, m), (target, warped, mask))
+        assert _gradcheck_masked(photometric_loss)
 
     def test_bad_shapes(self):
         x = torch.rand(2, 3, 4, 5)
@@ -145,9 +150,7 @@ class TestSSIMLoss:
         torch.testing.assert_close(ssim_loss(target, warped, valid, mask), expected)
 
     def test_eq3_ssim_loss_gradcheck(self):
-        target, warped, mask = _leaves((2, 2, 3, 4), (2, 2, 3, 4), (2, 1, 3, 4), seed=1)
-        valid = (torch.rand(2, 1, 3, 4, generator=torch.Generator().manual_seed(1)) > 0.3).to(torch.float64)
-        assert torch.autograd.gradcheck(lambda a, b, m: ssim_loss(a, b, valid, m), (target, warped, mask))
+        assert _gradcheck_masked(ssim_loss)
 
     def test_bad_shapes(self):
         x = torch.rand(2, 3, 4, 5)
