@@ -19,8 +19,8 @@ setup:
 	fi
 
 repro: setup
-	@start=$$(date +%s); dvc repro && \
-	echo "Done in $$(( $$(date +%s) - start )) s. Tables: reports/tables/ (all four in reports/README.md); figures: reports/figures/"
+	@start=$$(date +%s); dvc repro && python -m bss.report.timings && \
+	echo "Done in $$(( $$(date +%s) - start )) s (stages that ran: reports/timings.csv). Tables: reports/tables/ (all four in reports/README.md); figures: reports/figures/"
 
 test: setup
 	python -m pytest -q tests

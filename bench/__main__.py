@@ -5,16 +5,16 @@ from __future__ import annotations
 
 import json
 import platform
-import subprocess
-import sys
 from pathlib import Path
 
 import torch
 
+from bench.common import run_in_subprocess
+
 # (module, argument of its run()); each runs in a fresh process.
 BENCHMARKS = (("matmul", None), ("train_steps", "supervised"), ("train_steps", "bootstrap"),
               ("train_steps", "selfsup"), ("networks", None), ("view_synthesis", None), ("render", None),
-              ("evaluation", None))
+              ("evaluation", None), ("loaded", None))
 OUT = Path("reports/bench.json")
 
 
@@ -24,21 +24,11 @@ def _machine() -> dict:
             "cuda": torch.cuda.get_device_name() if torch.cuda.is_available() else None}
 
 
-def _run_one(name: str, arg: str | None) -> dict:
-    call = "b.run()" if arg is None else f"b.run({arg!r})"
-    code = f"import json, bench.{name} as b; print('BENCH-RESULT ' + json.dumps({call}))"
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-    if result.returncode:
-        raise SystemExit(f"benchmark {name} {arg or ''} failed:\n{result.stderr[-3000:]}")
-    line = [l for l in result.stdout.splitlines() if l.startswith("BENCH-RESULT ")][-1]
-    return json.loads(line.removeprefix("BENCH-RESULT "))
-
-
 def main() -> None:
     results = {"machine": _machine()}
     for name, arg in BENCHMARKS:
         print(f"running bench/{name}.py {arg or ''}...", flush=True)
-        result = _run_one(name, arg)
+        result = run_in_subprocess(name, arg)
         if arg is None:
             results[name] = result
         else:
@@ -73,6 +63,11 @@ def summary(r: dict) -> str:
                  f"thread vs cityscapesscripts' numpy path {ev['cityscapes_ms_per_image']:.1f} ms "
                  f"({ev['iou_speedup_vs_cityscapes']:.2f}x; {ev['iou_ms_per_image_default_threads']:.1f} ms on "
                  f"{ev['threads']} threads); depth {ev['depth_images_per_second']:.0f} img/s")
+    ld = r["loaded"]
+    lines.append(f"beside one busy process ({ld['competitor']}): bootstrapped step {ld['loaded']['seconds_per_step']:.2f} s "
+                 f"on {ld['loaded']['threads']} thread(s) chosen by the loop vs {ld['quiet']['seconds_per_step']:.2f} s "
+                 f"alone on {ld['quiet']['threads']} (slowdown {ld['slowdown']:.2f}x); forced 1 thread "
+                 f"{ld['loaded_1_thread']['seconds_per_step']:.2f} s, forced 2 threads {ld['loaded_2_threads']['seconds_per_step']:.2f} s")
     lines.append(f"written to {OUT}")
     return "\n".join(lines)
 

@@ -1,7 +1,10 @@
 """Small timing and memory helpers shared by the benchmarks."""
 from __future__ import annotations
 
+import json
+import os
 import resource
+import subprocess
 import sys
 import time
 from typing import Callable
@@ -48,3 +51,16 @@ def interleaved_seconds(fns: dict[str, Callable[[], object]], warmup: int = 2, r
             fn()
             times[name].append(time.perf_counter() - start)
     return {name: sorted(t)[len(t) // 2] for name, t in times.items()}
+
+
+def run_in_subprocess(name: str, arg: str | None = None, env: dict[str, str] | None = None) -> dict:
+    """bench.<name>.run(arg) in a fresh Python process (its own peak memory, threads and OpenMP runtime), with
+    `env` added to the environment; returns its result."""
+    call = "b.run()" if arg is None else f"b.run({arg!r})"
+    code = f"import json, bench.{name} as b; print('BENCH-RESULT ' + json.dumps({call}))"
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            env={**os.environ, **(env or {})})
+    if result.returncode:
+        raise SystemExit(f"benchmark {name} {arg or ''} failed:\n{result.stderr[-3000:]}")
+    line = [l for l in result.stdout.splitlines() if l.startswith("BENCH-RESULT ")][-1]
+    return json.loads(line.removeprefix("BENCH-RESULT "))

@@ -15,7 +15,7 @@ from bss.config import load_params
 from bss.data.classes import CLASSES
 from bss.nets import build_model, to_device
 from bss.train.bootstrap import SELFSUP_TERMS, BootstrapLoss, freeze, freeze_batchnorm_statistics
-from bss.train.loop import make_optimizer, set_cpu_allocator
+from bss.train.loop import make_optimizer, set_cpu_allocator, set_cpu_threads
 from bss.train.supervised import supervised_loss
 
 DEVICE = torch.device("cpu")
@@ -46,12 +46,13 @@ def _measure(nets: dict, loss_fn, batch: dict, items: int, unit: str) -> dict:
 
 def run(kind: str) -> dict:
     """kind: supervised | bootstrap | selfsup (one per process, so that each peak memory is its own)."""
-    set_cpu_allocator()  # as the training loop does on CPU
+    threads = set_cpu_threads(workers=0)  # as the training loop does on CPU: the free cores
+    set_cpu_allocator()
     params = load_params("params.yaml")
     g = torch.Generator().manual_seed(0)
     m = params.models
     if kind == "supervised":
-        return {**_supervised(params, m, g), "peak_rss_mib": peak_rss_mib()}
+        return {**_supervised(params, m, g), "threads": threads, "peak_rss_mib": peak_rss_mib()}
     k = params.datasets["k"]  # cs2k: the bootstrapped run at the largest default resolution
     b = params.bootstrap.batch_size
     batch = _frames(b, 3, k.height, k.width, g)
@@ -71,7 +72,7 @@ def run(kind: str) -> dict:
     else:
         raise ValueError(f"kind: expected supervised, bootstrap or selfsup, got {kind!r}")
     return {**_measure(nets, loss, batch, b, "snippets"), "resolution": f"{k.width}x{k.height}",
-            "peak_rss_mib": peak_rss_mib()}
+            "threads": threads, "peak_rss_mib": peak_rss_mib()}
 
 
 def _supervised(params, m, g) -> dict:

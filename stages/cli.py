@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 from pathlib import Path
 from typing import Callable
 
 from bss.errors import NonFiniteLossError  # not bss.train.loop: no stage needs torch for this
+from bss.report.timings import record_dvc_stage
 
 # ConfigError, DatasetError, CheckpointError and PreparedDataError are ValueErrors; DiskFullError and the
 # FileNotFoundErrors of missing inputs are OSErrors; KeyError names a missing split or key.
@@ -26,7 +28,9 @@ def _stage_name(main: Callable) -> str:
 
 
 def run_main(main: Callable[[], object]) -> int:
-    """Run a stage's main(); a user-caused error becomes one line `<stage>: <message>` on stderr and exit 1."""
+    """Run a stage's main(); a user-caused error becomes one line `<stage>: <message>` on stderr and exit 1.
+    A stage that finishes under `dvc repro` records its wall time in reports/timings.csv (bss.report.timings)."""
+    start = time.perf_counter()
     try:
         result = main()
     except USER_ERRORS as exc:
@@ -36,4 +40,5 @@ def run_main(main: Callable[[], object]) -> int:
         message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"{_stage_name(main)}: {message}", file=sys.stderr)
         return 1
+    record_dvc_stage(time.perf_counter() - start)
     return result if isinstance(result, int) else 0

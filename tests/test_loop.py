@@ -251,3 +251,38 @@ if __name__ == "__main__":  # the process that test_resume_after_sigkill_of_a_re
 def test_cpu_allocator_settings_are_accepted_by_glibc():
     assert set_cpu_allocator() is True
     assert set_cpu_allocator() is True  # idempotent: every training stage calls it
+
+
+def test_busy_cores_sees_another_process_keeping_a_core_busy():
+    from bss.train.runtime import busy_cores
+    spinner = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        time.sleep(0.3)
+        busy = busy_cores(os.sched_getaffinity(0), seconds=0.5)
+    finally:
+        spinner.kill()
+        spinner.wait()
+    assert busy >= 0.7  # the spinner's core (more if the machine is busier), never this process's own sleep
+
+
+@pytest.mark.parametrize("busy, workers, expected", [(0.0, 0, 2), (0.4, 0, 2), (1.0, 0, 1), (1.9, 0, 1),
+                                                     (0.0, 1, 1), (1.0, 1, 1)])
+def test_threads_are_the_free_cores_less_the_workers_and_chosen_once(monkeypatch, busy, workers, expected):
+    import bss.train.runtime as runtime
+    monkeypatch.delenv("OMP_NUM_THREADS")
+    monkeypatch.setattr(runtime, "_chosen_threads", None)
+    monkeypatch.setattr(runtime.os, "sched_getaffinity", lambda pid: {0, 1})
+    monkeypatch.setattr(runtime, "busy_cores", lambda cores: busy)
+    try:
+        assert runtime.set_cpu_threads(workers) == expected == torch.get_num_threads()
+        monkeypatch.setattr(runtime, "busy_cores", lambda cores: 2.0 - busy)  # the load changed meanwhile
+        assert runtime.set_cpu_threads(workers) == expected  # the weights depend on the count: it stays
+    finally:
+        torch.set_num_threads(1)  # as conftest set it for the rest of the tests
+
+
+def test_an_explicit_omp_num_threads_fixes_the_count(monkeypatch):
+    import bss.train.runtime as runtime
+    monkeypatch.setattr(runtime, "_chosen_threads", None)
+    monkeypatch.setattr(runtime, "busy_cores", lambda cores: pytest.fail("OMP_NUM_THREADS was set: no sampling"))
+    assert runtime.set_cpu_threads(0) == torch.get_num_threads() == 1

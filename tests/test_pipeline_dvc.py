@@ -67,6 +67,21 @@ def test_repro_runs_every_stage_and_writes_the_tables(project):
     assert 0.0 <= metrics["boot_miou"] <= 100.0 and metrics["boot_ate09_mean"] > 0  # IoU in percent
 
 
+def test_the_run_records_each_stage_wall_time_and_training_speed(project):
+    from bss.report.timings import read_rows
+    stages = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
+    params = yaml.safe_load((project["dir"] / "params.yaml").read_text())
+    rows = {r["stage"]: r for r in read_rows(project["dir"] / "reports" / "timings.csv")}
+    assert set(rows) == set(stages)
+    assert all(float(r["wall_s"]) > 0 for r in rows.values())
+    expected_steps = {"supervise_cs": params["supervise"]["steps"], "selfsup_k": params["selfsup"]["steps"],
+                      "bootstrap_cs2k": params["bootstrap"]["steps"] + params["bootstrap"]["pose_warmup_steps"]}
+    for stage, steps in expected_steps.items():  # the loop's steps, warm-up included, and their rate
+        assert int(rows[stage]["train_steps"]) == steps and float(rows[stage]["steps_per_s"]) > 0
+        assert float(rows[stage]["train_s"]) <= float(rows[stage]["wall_s"])
+    assert rows["tabulate"]["train_steps"] == rows["eval_cs2k"]["steps_per_s"] == ""  # no training there
+
+
 def _covered(key: str, declared: list[str]) -> bool:
     return any(key == d or key.startswith(d + ".") for d in declared)
 

@@ -41,6 +41,7 @@ from bss.errors import NonFiniteLossError  # defined apart so that stages/cli.py
 from bss.io import atomic_write
 from bss.io import file_record, file_sha256, write_json  # noqa: F401  (re-exported: the stages' trainers use them)
 from bss.nets import to_device
+from bss.report.timings import note_training
 from bss.train.runtime import (Runtime, close_runtime, init_runtime, is_main_process,  # noqa: F401  (re-exported)
                                resolve_device, run_record, set_cpu_allocator, set_cpu_threads, set_deterministic)
 
@@ -383,4 +384,5 @@ def train(models: Mapping[str, nn.Module], loss_fn: LossFn, dataset: Dataset, *,
     result.seconds = time.perf_counter() - t0
     if steps > start:
         result.steps_per_s = (steps - start) / result.seconds
+    note_training(steps - start, result.seconds, threads)
     return result

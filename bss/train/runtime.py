@@ -6,7 +6,10 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import os
+import sys
+import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import torch
@@ -85,20 +88,65 @@ def set_deterministic(device: torch.device) -> None:
     torch.use_deterministic_algorithms(True, warn_only=device.type == "cuda")
 
 
-def set_cpu_threads(workers: int) -> int:
-    """Give each process the cores left after its DataLoader workers, shared among the local ranks.
+def busy_cores(cores: set[int], seconds: float = 0.3) -> float:
+    """How many of `cores` other processes keep busy: the cores' non-idle share over `seconds`, from
+    /proc/stat, less this process's own CPU time (its spinning OpenMP threads). 0.0 where /proc/stat is
+    unreadable (not Linux)."""
+    def sample() -> dict[int, tuple[int, int]]:
+        ticks = {}
+        for line in Path("/proc/stat").read_text().splitlines():
+            name, *fields = line.split()
+            if name.startswith("cpu") and name[3:].isdigit() and int(name[3:]) in cores:
+                values = [int(v) for v in fields]
+                ticks[int(name[3:])] = (sum(values), values[3] + values[4])  # (all, idle + iowait)
+        return ticks
+    try:
+        before, own_before, t0 = sample(), _own_cpu_seconds(), time.perf_counter()
+        time.sleep(seconds)
+        after, own, elapsed = sample(), _own_cpu_seconds() - own_before, time.perf_counter() - t0
+    except (OSError, ValueError, IndexError):
+        return 0.0
+    busy = 0.0
+    for cpu, (total, idle) in after.items():
+        d_total, d_idle = total - before.get(cpu, (0, 0))[0], idle - before.get(cpu, (0, 0))[1]
+        busy += 1.0 - d_idle / d_total if d_total > 0 else 0.0
+    return max(0.0, busy - own / elapsed)
 
-    Torch's default (every core) oversubscribes once a worker or another rank runs beside it, and on a small
-    machine that is costly: OpenMP threads spin-wait for a descheduled sibling (measured on 2 cores: up to
-    10x slower steps). Without a competitor the second thread pays: 0.54 s -> 0.32 s per bootstrapped step at
-    the default sizes, hence `workers: 0` on 2 cores. An explicit OMP_NUM_THREADS (torchrun sets 1) is
-    respected. Returns the thread count in use.
+
+def _own_cpu_seconds() -> float:
+    times = os.times()
+    return times.user + times.system
+
+
+_chosen_threads: int | None = None  # one choice per process: the weights depend on it (run_record repeats it)
+
+
+def set_cpu_threads(workers: int) -> int:
+    """Give each process the cores that are free, less its DataLoader workers, shared among the local ranks.
+
+    A busy core costs far more than it gives: OpenMP threads spin-wait at every parallel region for a sibling
+    the OS has descheduled, so a bootstrapped step with 2 threads beside one other busy process took 1.46 s
+    against 0.34 s alone, and 0.54 s on 1 thread (bench/loaded.py). So the cores another process keeps busy
+    (`busy_cores`, sampled once when the stage starts) are left to it, as are the workers' (`workers: 0` on 2
+    cores: a worker's core made the step 1.7x slower). The count is chosen once per process, printed when it is
+    below the cores, and recorded in config.json, because the weights depend on it (docs/training.md,
+    "Determinism"); an explicit OMP_NUM_THREADS (torchrun sets 1) is respected and fixes it. Returns the count.
     """
-    if "OMP_NUM_THREADS" not in os.environ:
-        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    global _chosen_threads
+    if "OMP_NUM_THREADS" in os.environ:
+        return torch.get_num_threads()
+    if _chosen_threads is None:
+        cores = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else set(range(os.cpu_count() or 1))
         local_world = int(os.environ.get("LOCAL_WORLD_SIZE", "1"))
-        torch.set_num_threads(max(1, cores // local_world - workers))
-    return torch.get_num_threads()
+        busy = busy_cores(cores) if local_world == 1 else 0.0  # ranks beside each other would count each other
+        free = len(cores) - int(busy + 0.5)
+        _chosen_threads = max(1, free // local_world - workers)
+        if _chosen_threads < len(cores) // local_world - workers:
+            print(f"bss: {busy:.1f} of {len(cores)} cores busy with other processes: training on {_chosen_threads} "
+                  f"thread(s); the weights differ from a run on more (OMP_NUM_THREADS fixes the count)",
+                  file=sys.stderr)
+    torch.set_num_threads(_chosen_threads)
+    return _chosen_threads
 
 
 # glibc mallopt parameters (malloc.h) and the values set_cpu_allocator gives them.

@@ -1,0 +1,101 @@
+"""Where the time of a run goes: each stage's wall time and training speed, written by the run itself.
+
+Under `dvc repro` (DVC gives every stage command DVC_STAGE, its name, and DVC_ROOT, the project) each stage
+script replaces its row of `reports/timings.csv` when it finishes (`stages.cli.run_main`); a run outside DVC
+(a test, a stage command typed by hand) writes nothing. The training loop notes its optimiser steps, their
+seconds and its CPU thread count (`note_training`) so that training stages report steps/s beside the wall
+time. The file is in git but no DVC output: its numbers change with every machine and every run, while the
+stages' outputs do not (so after a faithful `dvc repro` it is the one file `git status` shows changed).
+`python -m bss.report.timings` prints it as a table with the total (`make repro` does so at the end).
+"""
+from __future__ import annotations
+
+import csv
+import io
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+from bss.io import write_text_atomic
+
+TIMINGS = Path("reports/timings.csv")
+COLUMNS = ("stage", "finished_utc", "wall_s", "train_steps", "train_s", "steps_per_s", "cpu_threads", "machine")
+_training: list[tuple[int, float, int | None]] = []  # (steps, seconds, threads) of each training run here
+
+
+def note_training(steps: int, seconds: float, threads: int | None) -> None:
+    """The loop's report of one finished training run in this process (a stage may train twice: the
+    bootstrapped stage's pose warm-up, then the joint stage)."""
+    _training.append((steps, seconds, threads))
+
+
+def _machine() -> str:
+    return f"{platform.machine()} {len(os.sched_getaffinity(0)) if hasattr(os, 'sched_getaffinity') else os.cpu_count()} cores"
+
+
+def stage_row(stage: str, wall_s: float) -> dict[str, str]:
+    steps = sum(s for s, _, _ in _training)
+    train_s = sum(t for _, t, _ in _training)
+    threads = sorted({str(n) for _, _, n in _training if n is not None})
+    return {"stage": stage, "finished_utc": time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime()),
+            "wall_s": f"{wall_s:.1f}", "train_steps": str(steps) if _training else "",
+            "train_s": f"{train_s:.1f}" if _training else "",
+            "steps_per_s": f"{steps / train_s:.2f}" if steps and train_s > 0 else "",
+            "cpu_threads": "/".join(threads), "machine": _machine()}
+
+
+def read_rows(path: str | os.PathLike = TIMINGS) -> list[dict[str, str]]:
+    path = Path(path)
+    if not path.exists():
+        return []
+    with path.open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    if rows and set(rows[0]) != set(COLUMNS):
+        raise ValueError(f"{path}: expected the columns {', '.join(COLUMNS)}, got {', '.join(rows[0])}; "
+                         f"delete it and rerun")
+    return rows
+
+
+def record_stage(stage: str, wall_s: float, path: str | os.PathLike = TIMINGS) -> Path:
+    """Replace `stage`'s row of `path` (or append it), keeping the other stages' rows in their order."""
+    rows = read_rows(path)
+    row = stage_row(stage, wall_s)
+    stages = [r["stage"] for r in rows]
+    if stage in stages:
+        rows[stages.index(stage)] = row
+    else:
+        rows.append(row)
+    text = io.StringIO()
+    writer = csv.DictWriter(text, COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    return write_text_atomic(path, text.getvalue())
+
+
+def record_dvc_stage(wall_s: float) -> Path | None:
+    """record_stage for the DVC stage this process runs as (rank 0 alone under torchrun); None outside
+    `dvc repro`."""
+    stage, root = os.environ.get("DVC_STAGE"), os.environ.get("DVC_ROOT")
+    if not stage or not root or os.environ.get("RANK", "0") != "0":
+        return None
+    return record_stage(stage, wall_s, Path(root) / TIMINGS)
+
+
+def table(rows: list[dict[str, str]]) -> str:
+    """Markdown table of the rows in the file's (pipeline) order, each stage's share of the total, the total."""
+    lines = ["| stage | wall (s) | share | training steps | steps/s | CPU threads |", "|---|---:|---:|---:|---:|---:|"]
+    total = sum(float(r["wall_s"]) for r in rows)
+    for r in rows:
+        share = float(r["wall_s"]) / total if total else 0.0
+        lines.append(f"| {r['stage']} | {r['wall_s']} | {share:.0%} | {r['train_steps']} | {r['steps_per_s']} | "
+                     f"{r['cpu_threads']} |")
+    lines.append(f"| **total** | {total:.1f} ({total / 60:.1f} min) | 100% | | | |")
+    machines = sorted({r["machine"] for r in rows})
+    return "\n".join(lines) + f"\n\nmachine: {', '.join(machines)}"
+
+
+if __name__ == "__main__":
+    rows = read_rows(sys.argv[1] if len(sys.argv) > 1 else TIMINGS)
+    print(table(rows) if rows else f"no stage timings yet in {TIMINGS} (`dvc repro` writes them)")

@@ -1,0 +1,46 @@
+"""reports/timings.csv: one row per stage, replaced when the stage reruns, written only under `dvc repro`."""
+import pytest
+
+import bss.report.timings as timings
+
+
+@pytest.fixture(autouse=True)
+def no_training_noted(monkeypatch):
+    monkeypatch.setattr(timings, "_training", [])
+
+
+def test_a_rerun_replaces_its_row_and_keeps_the_others_in_order(tmp_path):
+    path = tmp_path / "timings.csv"
+    timings.record_stage("prepare_cs", 12.0, path)
+    timings.note_training(300, 60.0, 2)
+    timings.note_training(150, 15.0, 2)  # a second run in the same process: the pose warm-up
+    timings.record_stage("bootstrap_cs2k", 80.0, path)
+    timings.record_stage("prepare_cs", 10.5, path)
+    rows = timings.read_rows(path)
+    assert [r["stage"] for r in rows] == ["prepare_cs", "bootstrap_cs2k"]
+    assert rows[0]["wall_s"] == "10.5"
+    assert (rows[1]["train_steps"], rows[1]["train_s"], rows[1]["steps_per_s"], rows[1]["cpu_threads"]) == \
+        ("450", "75.0", "6.00", "2")
+    text = timings.table(rows)
+    assert "| bootstrap_cs2k | 80.0 | 88% | 450 | 6.00 | 2 |" in text and "90.5 (1.5 min)" in text
+
+
+def test_only_a_stage_run_by_dvc_records_and_rank_zero_alone(tmp_path, monkeypatch):
+    monkeypatch.delenv("DVC_STAGE", raising=False)
+    monkeypatch.setenv("DVC_ROOT", str(tmp_path))
+    assert timings.record_dvc_stage(1.0) is None
+    monkeypatch.setenv("DVC_STAGE", "eval_cs2k")
+    monkeypatch.setenv("RANK", "1")
+    assert timings.record_dvc_stage(1.0) is None
+    monkeypatch.setenv("RANK", "0")
+    assert timings.record_dvc_stage(2.0) == tmp_path / "reports" / "timings.csv"
+    assert [(r["stage"], r["wall_s"], r["train_steps"]) for r in timings.read_rows(tmp_path / "reports" / "timings.csv")] \
+        == [("eval_cs2k", "2.0", "")]
+
+
+def test_a_file_of_other_columns_is_named_and_kept(tmp_path):
+    path = tmp_path / "timings.csv"
+    path.write_text("a,b\n1,2\n")
+    with pytest.raises(ValueError, match=f"{path}: expected the columns stage"):
+        timings.record_stage("prepare_cs", 1.0, path)
+    assert path.read_text() == "a,b\n1,2\n"
