@@ -100,7 +100,8 @@ weights:
   photometric: 1.0            # L_pho (eq. 2): outlier-weighted L1 between target and warped source
   ssim: 0.15                  # L_SSIM (eq. 3): outlier-weighted 1 - SSIM between target and warped source
   semantic_consistency: 0.8   # L_sc (eq. 4): L1 between target and warped source segmentation
-  smoothness: 0.025           # L_sm (eq. 5): edge-aware smoothness of the mean-normalised inverse depth
+  smoothness: 0.025           # L_sm (eq. 5): edge-aware smoothness of the mean-normalised inverse depth,
+                              # at the paper's width; training scales it by W / W_paper (docs/training.md, Scales)
   outlier: 0.08               # L_om (eq. 6): -log of the outlier mask, pulling it towards all-inliers
   depth_prior: 0.08           # L_D (eq. 7): L1 from the frozen stage-1 inverse depth (the teacher)
   semantic_prior: 1.5         # L_S (eq. 8): L1 from the frozen stage-1 segmentation (the teacher)

@@ -11,8 +11,15 @@ training path in this module (:func:`snippet_loss` through :func:`view_synthesis
 per-pair loop over the per-equation functions (bench/reference_view_synthesis.py) in value and gradient.
 
 Conventions of the total:
-- Images at coarser scales are the full image downsampled with area interpolation to that scale's size;
-  intrinsics follow with :func:`bss.geometry.scale_intrinsics` (pixel-centre convention).
+- Where the consistency losses (eqs. 2-4) of a scale run (`at_input_resolution`, docs/training.md "Scales"):
+  - at the input resolution (the bootstrapped stage, whose depth starts from the teacher): each scale's
+    inverse depth, mask and softmax are upsampled bilinearly to it before the warp, as monodepth2 does;
+    warping downsampled images instead left a checkerboard in the student's depth (cs2cs AbsRel 0.346 vs 0.213);
+  - at each scale's own size (the self-supervised-only ablation, from scratch): the frames area-downsampled
+    to it, the intrinsics scaled with :func:`bss.geometry.scale_intrinsics` (pixel-centre convention), as
+    SfMLearner and vid2depth do; the blurred coarse frames widen the basin that a depth and motion from
+    scratch must find (tests/test_overfit.py fails at the input resolution).
+  The priors (eqs. 5-8) run at each scale's own size, eq. 5 on the frames area-downsampled to it.
 - The snippet total (:func:`snippet_loss`) sums, per term, over scales and over the 3 frames (priors) or the 4
   directed pairs t1->t2, t2->t1, t2->t3, t3->t2 (consistency), each frame's or pair's value being its batch
   mean. L_pho, L_SSIM, L_sm, L_om, L_D run at every depth scale; L_sc and L_S at the segmentation scales,
@@ -228,6 +235,14 @@ def _resized(images: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
     return F.interpolate(images.flatten(0, 1), size=size, mode="area").unflatten(0, images.shape[:2])
 
 
+def upsampled(x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    """(B, F, C, Hs, Ws) per-frame maps at the input resolution (H, W) = size: bilinear, align_corners=False
+    (identity at the same size). The one upsampling of the consistency losses, shared with the reference."""
+    if tuple(x.shape[-2:]) == tuple(size):
+        return x
+    return F.interpolate(x.flatten(0, 1), size=size, mode="bilinear", align_corners=False).unflatten(0, x.shape[:2])
+
+
 def _scale_intrinsics_to(K: torch.Tensor, full: tuple[int, int], size: tuple[int, int]) -> torch.Tensor:
     return scale_intrinsics(K, size[1] / full[1], size[0] / full[0])
 
@@ -237,15 +252,64 @@ def _per_pair_mean(error: torch.Tensor, weight: torch.Tensor, inv_count: torch.T
     return ((error * weight).sum(dim=(1, 2, 3)) * inv_count).mean()
 
 
-def view_synthesis_terms(batch: SnippetTerms) -> dict[str, torch.Tensor]:
+def view_synthesis_terms(batch: SnippetTerms, at_input_resolution: bool = True) -> dict[str, torch.Tensor]:
     """Consistency losses (eqs. 2-4) summed over depth scales and the 4 directed pairs, each pair's value being
-    its batch mean. All pairs of a scale go through one batched projection and warp; every frame is
-    back-projected once per scale, and SSIM's target statistics are computed once per frame. L_sc only at
+    its batch mean; at the input resolution or at each scale's own size (module docstring). L_sc only at
     scales that have segmentation (and only when probs is given).
 
     Returns:
         {"photometric", "ssim"[, "semantic_consistency"]} -> scalar.
     """
+    if not at_input_resolution:
+        return _view_synthesis_at_each_scale(batch)
+    return _view_synthesis_at_input_resolution(batch)
+
+
+def _view_synthesis_at_input_resolution(batch: SnippetTerms) -> dict[str, torch.Tensor]:
+    """view_synthesis_terms with every scale's maps upsampled to the input resolution. All scales and pairs go
+    through one batched back-projection, projection and warp (scales stacked on the batch axis); SSIM's target
+    statistics are computed once per frame."""
+    full = tuple(batch.images.shape[-2:])
+    b, n_scales = batch.images.shape[0], len(batch.disp)
+    n = n_scales * b  # snippets of all scales, scale-major: index s * b + i
+    disp = torch.cat([upsampled(d, full) for d in batch.disp])  # (S*B, 3, 1, H, W)
+    mask = torch.cat([upsampled(m, full) for m in batch.mask])
+    k = batch.K.repeat(n_scales, 1, 1)  # (S*B, 3, 3)
+    k_inv = torch.linalg.inv_ex(k).inverse  # inv_ex: no host sync for an error check
+    points = backproject((1.0 / disp).flatten(0, 1), k_inv.repeat_interleave(NUM_FRAMES, 0))
+    per_pair_target = lambda t, m: _targets(t.unflatten(0, (m, NUM_FRAMES))).flatten(0, 1)  # noqa: E731
+    t_pairs = _pair_transforms(batch.poses).repeat(n_scales, 1, 1)  # (S*B*4, 4, 4)
+    coords = project(per_pair_target(points, n), k.repeat_interleave(NUM_PAIRS, 0), t_pairs)  # (S*B*4, H, W, 2)
+    # Per-pixel weight O * V of each pair and 1/|V| of each pair's image.
+    valid = valid_mask(coords, *full)
+    weight = _targets(mask).flatten(0, 1) * valid
+    inv_count = 1.0 / valid.sum(dim=(1, 2, 3)).clamp_min(1.0)
+    repeat = lambda t: t.repeat(n_scales, *([1] * (t.dim() - 1)))  # noqa: E731  (B*4, ...) -> (S*B*4, ...)
+    target = repeat(_targets(batch.images).flatten(0, 1))
+    warped = bilinear_sample(repeat(_sources(batch.images).flatten(0, 1)), coords)
+    stats = _TargetStats.of(batch.images.flatten(0, 1)).map(lambda t: repeat(per_pair_target(t, b)))
+    pho = _per_pair_mean((warped - target).abs().mean(dim=1, keepdim=True), weight, inv_count)
+    ssim_ = _per_pair_mean(1.0 - _ssim_against(stats, target, warped).mean(dim=1, keepdim=True), weight, inv_count)
+    # Each mean above is over the S*B*4 stacked pairs; x S*4 makes it the sum over scales and pairs of batch means.
+    terms = {"photometric": n_scales * NUM_PAIRS * pho, "ssim": n_scales * NUM_PAIRS * ssim_}
+    probs_at = {} if batch.probs is None else {tuple(p.shape[-2:]): p for p in batch.probs}
+    seg_scales = [s for s, d in enumerate(batch.disp) if tuple(d.shape[-2:]) in probs_at]
+    if seg_scales:
+        # Detached geometry and mask: L_sc trains the segmentation network only (paper §III-C).
+        pairs = b * NUM_PAIRS
+        rows = torch.cat([torch.arange(s * pairs, (s + 1) * pairs, device=coords.device) for s in seg_scales])
+        probs = torch.cat([upsampled(probs_at[tuple(batch.disp[s].shape[-2:])], full) for s in seg_scales])
+        warped_probs = bilinear_sample(_sources(probs).flatten(0, 1), coords.detach()[rows])
+        error = (warped_probs - _targets(probs).flatten(0, 1)).abs().sum(dim=1, keepdim=True)
+        terms["semantic_consistency"] = len(seg_scales) * NUM_PAIRS * _per_pair_mean(
+            error, weight.detach()[rows], inv_count[rows])
+    return terms
+
+
+def _view_synthesis_at_each_scale(batch: SnippetTerms) -> dict[str, torch.Tensor]:
+    """view_synthesis_terms at each scale's own size (SfMLearner, vid2depth): the frames area-downsampled, the
+    intrinsics scaled. All pairs of a scale go through one batched projection and warp; every frame is
+    back-projected once per scale, and SSIM's target statistics are computed once per frame and scale."""
     full = tuple(batch.images.shape[-2:])
     b = batch.images.shape[0]
     per_pair_target = lambda t: _targets(t.unflatten(0, (b, NUM_FRAMES))).flatten(0, 1)  # noqa: E731
@@ -308,12 +372,14 @@ def prior_terms(batch: SnippetTerms) -> dict[str, torch.Tensor]:
     return {name: NUM_FRAMES * value for name, value in terms.items()}
 
 
-def snippet_loss(batch: SnippetTerms, weights: Any) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+def snippet_loss(batch: SnippetTerms, weights: Any,
+                 at_input_resolution: bool = True) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """The total of §III-D: L = sum_s sum_t [L^s_prior,t + sum_{t' in n(t)} L^s_{t->t'}].
 
     Args:
         batch: the snippets' network outputs (:class:`SnippetTerms`).
         weights: any object with float attributes named as :data:`TERM_NAMES` (bss.config.LossWeights).
+        at_input_resolution: where eqs. 2-4 of each scale run (:func:`view_synthesis_terms`).
     Returns:
         total: scalar, sum of weight * term.
         terms: unweighted scalars keyed by :data:`TERM_NAMES`, each summed over scales and frames / directed
@@ -323,7 +389,7 @@ def snippet_loss(batch: SnippetTerms, weights: Any) -> tuple[torch.Tensor, dict[
     missing = [name for name in TERM_NAMES if not hasattr(weights, name)]
     if missing:
         raise ValueError(f"weights: missing attribute(s) {missing}; expected all of {list(TERM_NAMES)}")
-    found = {**view_synthesis_terms(batch), **prior_terms(batch)}
+    found = {**view_synthesis_terms(batch, at_input_resolution), **prior_terms(batch)}
     terms = {name: found[name] for name in TERM_NAMES if name in found}
     total = sum(float(getattr(weights, name)) * value for name, value in terms.items())
     return total, terms

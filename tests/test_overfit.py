@@ -33,7 +33,7 @@ def test_one_snippet_trains_depth_and_motion_from_scratch(tiny_data):
                                                                                output_scale=5.0)}
     weights = LossWeights(photometric=1.0, ssim=0.15, semantic_consistency=0.0, smoothness=0.01, outlier=0.5,
                           depth_prior=0.0, semantic_prior=0.0)
-    loss = BootstrapLoss(weights)
+    loss = BootstrapLoss(weights, at_input_resolution=False)  # from scratch, as the selfsup stage trains
     optimizer = torch.optim.Adam([p for net in nets.values() for p in net.parameters()], lr=1e-3)
     for _ in range(STEPS):
         total, terms = loss(nets, batch)

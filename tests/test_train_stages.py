@@ -11,10 +11,10 @@ import torch
 
 from bss.config import load_params
 from bss.data.classes import CLASSES
-from bss.data.snippets import SnippetDataset
+from bss.data.snippets import FORMAT_VERSION, SnippetDataset
 from bss.losses import RECON_TERMS, TERM_NAMES, reconstruction_errors
 from bss.nets import CheckpointError, build_model, load_model, save_model
-from bss.train.bootstrap import BootstrapLoss, PoseWarmupLoss, freeze
+from bss.train.bootstrap import PAPER_WIDTH, BootstrapLoss, PoseWarmupLoss, freeze, smoothness_at_resolution
 from bss.train.loop import file_sha256, make_optimizer, train
 from bss.train.supervised import supervised_loss
 
@@ -186,7 +186,10 @@ def test_bootstrap_student_moves_away_from_the_teacher_which_stays_frozen(chain)
     running = [k for k in teacher if k.endswith(("running_mean", "running_var"))]
     assert running and all(torch.equal(student[k], teacher[k]) for k in running)  # BN statistics kept
     config = json.loads((boot / "config.json").read_text())
-    assert config["weights"] == TINY.resolved_weights("cs2cs").as_dict()
+    scale = TINY.datasets["cs"].width / PAPER_WIDTH["cs"]  # L_sm's weight follows the width (768 px in the paper)
+    assert config["smoothness_scale"] == pytest.approx(scale)
+    expected = TINY.resolved_weights("cs2cs").as_dict()
+    assert config["weights"] == {**expected, "smoothness": pytest.approx(expected["smoothness"] * scale)}
     assert terms_logged(chain["live"] / "bootstrap_cs2cs") == {"loss", *TERM_NAMES, *RECON_TERMS}
     # The pose warm-up logs its own curves beside the joint stage's, for its own steps.
     warmup = chain["live"] / "bootstrap_cs2cs" / "pose_warmup"
@@ -201,7 +204,8 @@ def test_selfsup_trains_depth_and_pose_only_with_four_losses(chain):
     assert terms_logged(chain["live"] / "selfsup_cs") == {"loss", "photometric", "ssim", "smoothness", "outlier",
                                                            *RECON_TERMS}
     weights = json.loads((out / "config.json").read_text())["weights"]
-    assert weights["smoothness"] == TINY.resolved_weights("cs2cs").smoothness
+    assert weights["smoothness"] == pytest.approx(TINY.resolved_weights("cs2cs").smoothness
+                                                  * TINY.datasets["cs"].width / PAPER_WIDTH["cs"])
     assert weights["semantic_consistency"] == weights["depth_prior"] == weights["semantic_prior"] == 0.0
 
 
@@ -304,3 +308,19 @@ def test_per_model_learning_rates_make_one_adam_group_each_and_refuse_missing_mo
     assert [g["lr"] for g in optimizer.param_groups] == [1e-3, 1e-5]
     with pytest.raises(ValueError, match=r"a rate for each trainable model \['a', 'b'\]"):
         make_optimizer(models, {"a": 1e-3})
+
+
+@pytest.mark.parametrize("dataset, width, scale", [("cs", 768, 1.0), ("cs", 128, 1 / 6), ("k", 416, 1.0),
+                                                    ("k", 192, 192 / 416)])
+def test_smoothness_weight_follows_the_width_from_the_papers(tmp_path, dataset, width, scale):
+    (tmp_path / "manifest.json").write_text(json.dumps({"format_version": FORMAT_VERSION, "dataset": dataset, "resolution": [64, width]}))
+    weights = TINY.resolved_weights("cs2k")
+    scaled, got = smoothness_at_resolution(weights, tmp_path)
+    assert got == pytest.approx(scale) and scaled.smoothness == pytest.approx(weights.smoothness * scale)
+    assert {**scaled.as_dict(), "smoothness": 0} == {**weights.as_dict(), "smoothness": 0}  # nothing else moves
+
+
+def test_smoothness_scaling_names_a_dataset_without_a_paper_resolution(tmp_path):
+    (tmp_path / "manifest.json").write_text(json.dumps({"format_version": FORMAT_VERSION, "dataset": "xx", "resolution": [64, 128]}))
+    with pytest.raises(ValueError, match=r"manifest.json: dataset 'xx' has no paper resolution"):
+        smoothness_at_resolution(TINY.resolved_weights("cs2k"), tmp_path)

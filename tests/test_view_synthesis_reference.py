@@ -7,12 +7,14 @@ from bench.reference_view_synthesis import reference_view_synthesis
 from bss.losses import view_synthesis_terms
 
 
+@pytest.mark.parametrize("at_input_resolution", [True, False])
 @pytest.mark.parametrize("semantic", [True, False])
 @pytest.mark.parametrize("batch", [1, 3])
-def test_eqs2_4_fused_path_equals_the_per_equation_functions_in_value_and_gradient(snippet, batch, semantic):
+def test_eqs2_4_fused_path_equals_the_per_equation_functions_in_value_and_gradient(snippet, batch, semantic,
+                                                                                    at_input_resolution):
     terms = snippet(batch=batch, seed=batch, semantic=semantic, grad=True)
-    fused = view_synthesis_terms(terms)
-    reference = reference_view_synthesis(terms)
+    fused = view_synthesis_terms(terms, at_input_resolution)
+    reference = reference_view_synthesis(terms, at_input_resolution)
     assert sorted(fused) == sorted(reference)
     assert ("semantic_consistency" in fused) == semantic
     inputs = (*terms.disp, *terms.mask, terms.poses, *(terms.probs or []))
@@ -26,8 +28,20 @@ def test_eqs2_4_fused_path_equals_the_per_equation_functions_in_value_and_gradie
                 torch.testing.assert_close(g_fused, g_ref, rtol=1e-8, atol=1e-12)
 
 
-def test_eqs2_4_fused_path_equals_the_per_equation_functions_in_float32(snippet, device):
+@pytest.mark.parametrize("at_input_resolution", [True, False])
+def test_eqs2_4_fused_path_equals_the_per_equation_functions_in_float32(snippet, device, at_input_resolution):
     terms = snippet(batch=2, dtype=torch.float32, device=device)
-    fused, reference = view_synthesis_terms(terms), reference_view_synthesis(terms)
+    fused = view_synthesis_terms(terms, at_input_resolution)
+    reference = reference_view_synthesis(terms, at_input_resolution)
     for name in fused:
         torch.testing.assert_close(fused[name], reference[name], rtol=1e-4, atol=1e-5)
+
+
+def test_the_two_resolutions_differ_and_agree_where_every_scale_is_the_input(snippet):
+    terms = snippet(batch=2, seed=5, semantic=True)
+    at_input, at_scale = view_synthesis_terms(terms, True), view_synthesis_terms(terms, False)
+    assert all(not torch.allclose(at_input[name], at_scale[name]) for name in at_input)  # coarse scales differ
+    finest = type(terms)(images=terms.images, K=terms.K, disp=terms.disp[:1], mask=terms.mask[:1], poses=terms.poses,
+                         probs=[p for p in terms.probs if p.shape[-2:] == terms.disp[0].shape[-2:]])
+    for name, value in view_synthesis_terms(finest, True).items():
+        torch.testing.assert_close(value, view_synthesis_terms(finest, False)[name])

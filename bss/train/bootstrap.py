@@ -37,6 +37,27 @@ TEACHER_FILES = {"depth": "teacher_depth.pt", "seg": "teacher_seg.pt"}
 STUDENT_FILES = {"depth": "depth.pt", "seg": "seg.pt"}
 TEACHER_JSON = "teacher.json"
 SELFSUP_TERMS = ("photometric", "ssim", "smoothness", "outlier")
+# The width the paper trained at on each dataset's video (§IV: 768x384 ScanNet and Cityscapes, 416x128 KITTI),
+# the resolution its smoothness weights were chosen at (smoothness_at_resolution).
+PAPER_WIDTH = {"cs": 768, "k": 416, "sn": 768, "sun": 768}
+
+
+def smoothness_at_resolution(weights: LossWeights, data_dir: str | Path) -> tuple[LossWeights, float]:
+    """`weights` with L_sm's weight scaled by W / W_paper, W the prepared snippets' width; returns the scale too.
+
+    Eq. 5 sums finite differences of the inverse depth, and a smooth depth ramp that spans the image changes by
+    1/W per pixel, so at a sixth of the paper's width the same weight makes smoothness six times stronger
+    against the photometric terms, which do not depend on the resolution. Unscaled, the paper's cs2cs weight
+    0.07 at 128 px flattened the student's depth (AbsRel 0.128 -> 0.337, docs/training.md "Scales").
+    A dataset at the paper's width keeps the paper's weight.
+    """
+    manifest = read_manifest(data_dir)
+    dataset, (_, width) = manifest["dataset"], manifest["resolution"]
+    if dataset not in PAPER_WIDTH:
+        raise ValueError(f"{Path(data_dir) / MANIFEST}: dataset {dataset!r} has no paper resolution; "
+                         f"expected one of {sorted(PAPER_WIDTH)}")
+    scale = width / PAPER_WIDTH[dataset]
+    return dataclasses.replace(weights, smoothness=weights.smoothness * scale), scale
 
 
 def freeze(model: nn.Module) -> nn.Module:
@@ -97,12 +118,14 @@ class BootstrapLoss:
 
     nets: {"depth", "pose"[, "seg"]}; batch: SnippetDataset items of 3-frame snippets, images (B, 3, 3, H, W)
     and K (B, 3, 3). Returns snippet_loss's (total, terms) with `weights` (a LossWeights), the terms joined by
-    the untrained :data:`bss.losses.RECON_TERMS`.
+    the untrained :data:`bss.losses.RECON_TERMS`. `at_input_resolution`: where eqs. 2-4 of each scale run
+    (bss.losses, module docstring): True for a student that starts from the teacher, False from scratch.
     """
 
     weights: Any
     teacher_depth: nn.Module | None = None
     teacher_seg: nn.Module | None = None
+    at_input_resolution: bool = True
 
     def __call__(self, nets: Mapping[str, nn.Module], batch: dict) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         frames = batch["images"]
@@ -116,7 +139,7 @@ class BootstrapLoss:
         poses = nets["pose"](frames)
         terms = SnippetTerms(images=frames, K=batch["K"], disp=disp, mask=mask, poses=poses,
                              probs=probs, teacher_disp=teacher_disp, teacher_probs=teacher_probs)
-        total, values = snippet_loss(terms, self.weights)
+        total, values = snippet_loss(terms, self.weights, self.at_input_resolution)
         return total, {**values, **reconstruction_errors(frames, disp[0].detach(), poses.detach(), batch["K"])}
 
 
@@ -242,6 +265,7 @@ def run_bootstrap(*, exp: str, data_dir: str | Path, init_dir: str | Path, teach
     seg.set_dropout(False)  # paper §III-D: S must be at its best inside L_sc
     freeze_batchnorm_statistics(seg)
     data = _snippets(data_dir, schedule, seed)
+    weights, smoothness_scale = smoothness_at_resolution(weights, data_dir)
     runtime = init_runtime(device)
     try:
         torch.manual_seed(seed)
@@ -255,6 +279,8 @@ def run_bootstrap(*, exp: str, data_dir: str | Path, init_dir: str | Path, teach
             "teacher": json.loads((teacher_dir / TEACHER_JSON).read_text()),
             "dropout": "off in the student (AdapNet++ set_dropout(False))",
             "batchnorm": "student normalises with the supervised running statistics; affine parameters train",
+            "smoothness_scale": smoothness_scale,
+            "consistency_losses_at": "input resolution",
         }
         if runtime.is_main:
             write_json(out_dir / "config.json", {**config, **run_record(runtime, schedule.workers)})
@@ -292,6 +318,7 @@ def run_selfsup(*, exp: str, data_dir: str | Path, out_dir: str | Path, live_dir
     data_dir, out_dir = Path(data_dir), Path(out_dir)
     data = _snippets(data_dir, schedule, seed)
     name = f"selfsup_{read_manifest(data_dir)['dataset']}"
+    weights, smoothness_scale = smoothness_at_resolution(weights, data_dir)
     runtime = init_runtime(device)
     try:
         torch.manual_seed(seed)
@@ -303,10 +330,13 @@ def run_selfsup(*, exp: str, data_dir: str | Path, out_dir: str | Path, live_dir
             **_common_config(name, exp, data_dir, schedule, weights, seed, runtime.world_size),
             "models": {"dispnet": depth_cfg, "posenet": pose_cfg},
             "init": {"dispnet": file_record(dispnet.init)},
+            "smoothness_scale": smoothness_scale,
+            "consistency_losses_at": "each scale's size",
         }
         if runtime.is_main:
             write_json(out_dir / "config.json", {**config, **run_record(runtime, schedule.workers)})
-        result = train({"depth": depth, "pose": pose}, BootstrapLoss(weights), data, **_schedule_kwargs(schedule),
+        loss = BootstrapLoss(weights, at_input_resolution=False)  # from scratch (bss.losses, module docstring)
+        result = train({"depth": depth, "pose": pose}, loss, data, **_schedule_kwargs(schedule),
                        lr={"depth": schedule.lr, "pose": schedule.pose_lr}, seed=seed,
                        state_dir=state_dir_for(out_dir), live_dir=live_dir, runtime=runtime,
                        fingerprint=config_fingerprint(config), desc=name, progress=progress)
