@@ -27,13 +27,15 @@ def test_a_rerun_replaces_its_row_and_keeps_the_others_in_order(tmp_path):
 
 def test_only_a_stage_run_by_dvc_records_and_rank_zero_alone(tmp_path, monkeypatch):
     monkeypatch.delenv("DVC_STAGE", raising=False)
-    monkeypatch.setenv("DVC_ROOT", str(tmp_path))
+    monkeypatch.chdir(tmp_path)  # where DVC runs the stage command: the project, or an experiment's copy of it
+    monkeypatch.setenv("DVC_ROOT", str(tmp_path / "parent"))  # what `dvc exp run --temp` sets: not written to
     assert timings.record_dvc_stage(1.0) is None
     monkeypatch.setenv("DVC_STAGE", "eval_cs2k")
     monkeypatch.setenv("RANK", "1")
     assert timings.record_dvc_stage(1.0) is None
     monkeypatch.setenv("RANK", "0")
     assert timings.record_dvc_stage(2.0) == tmp_path / "reports" / "timings.csv"
+    assert not (tmp_path / "parent").exists()
     assert [(r["stage"], r["wall_s"], r["train_steps"]) for r in timings.read_rows(tmp_path / "reports" / "timings.csv")] \
         == [("eval_cs2k", "2.0", "")]
 

@@ -1,8 +1,10 @@
 """Where the time of a run goes: each stage's wall time and training speed, written by the run itself.
 
-Under `dvc repro` (DVC gives every stage command DVC_STAGE, its name, and DVC_ROOT, the project) each stage
-script replaces its row of `reports/timings.csv` when it finishes (`stages.cli.run_main`); a run outside DVC
-(a test, a stage command typed by hand) writes nothing. The training loop notes its optimiser steps, their
+Under `dvc repro` (DVC gives every stage command DVC_STAGE, its name, and runs it in the project folder) each
+stage script replaces its row of `reports/timings.csv` there when it finishes (`stages.cli.run_main`); a run
+outside DVC (a test, a stage command typed by hand) writes nothing. The folder is the command's working
+directory, not DVC_ROOT: `dvc exp run --temp` points DVC_ROOT at the parent project while the stage runs in
+the experiment's own copy, whose timings belong to that experiment. The training loop notes its optimiser steps, their
 seconds and its CPU thread count (`note_training`) so that training stages report steps/s beside the wall
 time. The file is in git but no DVC output: its numbers change with every machine and every run, while the
 stages' outputs do not (so after a faithful `dvc repro` it is the one file `git status` shows changed).
@@ -77,10 +79,10 @@ def record_stage(stage: str, wall_s: float, path: str | os.PathLike = TIMINGS) -
 def record_dvc_stage(wall_s: float) -> Path | None:
     """record_stage for the DVC stage this process runs as (rank 0 alone under torchrun); None outside
     `dvc repro`."""
-    stage, root = os.environ.get("DVC_STAGE"), os.environ.get("DVC_ROOT")
-    if not stage or not root or os.environ.get("RANK", "0") != "0":
+    stage = os.environ.get("DVC_STAGE")
+    if not stage or os.environ.get("RANK", "0") != "0":
         return None
-    return record_stage(stage, wall_s, Path(root) / TIMINGS)
+    return record_stage(stage, wall_s, Path.cwd() / TIMINGS)
 
 
 def table(rows: list[dict[str, str]]) -> str:
