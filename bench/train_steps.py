@@ -68,7 +68,7 @@ def run(kind: str) -> dict:
                              freeze(to_device(build_model("adapnet", **seg_cfg), DEVICE)))
     elif kind == "selfsup":
         nets = {"depth": depth(), "pose": pose}
-        loss = BootstrapLoss(params.resolved_weights("cs2k", only=SELFSUP_TERMS))
+        loss = BootstrapLoss(params.resolved_weights("cs2k", only=SELFSUP_TERMS), at_input_resolution=False)
     else:
         raise ValueError(f"kind: expected supervised, bootstrap or selfsup, got {kind!r}")
     return {**_measure(nets, loss, batch, b, "snippets"), "resolution": f"{k.width}x{k.height}",
