@@ -64,10 +64,11 @@ def summary(r: dict) -> str:
                  f"({ev['iou_speedup_vs_cityscapes']:.2f}x; {ev['iou_ms_per_image_default_threads']:.1f} ms on "
                  f"{ev['threads']} threads); depth {ev['depth_images_per_second']:.0f} img/s")
     ld = r["loaded"]
-    lines.append(f"beside one busy process ({ld['competitor']}): bootstrapped step {ld['loaded']['seconds_per_step']:.2f} s "
-                 f"on {ld['loaded']['threads']} thread(s) chosen by the loop vs {ld['quiet']['seconds_per_step']:.2f} s "
-                 f"alone on {ld['quiet']['threads']} (slowdown {ld['slowdown']:.2f}x); forced 1 thread "
-                 f"{ld['loaded_1_thread']['seconds_per_step']:.2f} s, forced 2 threads {ld['loaded_2_threads']['seconds_per_step']:.2f} s")
+    step = {name: ld[name]["seconds_per_step"] for name in ("quiet", "loaded", "loaded_1_thread", "loaded_2_threads")}
+    lines.append(f"beside one busy process ({ld['competitor']}): bootstrapped step {step['loaded']:.2f} s on "
+                 f"{ld['loaded']['threads']} thread(s) chosen by the loop vs {step['quiet']:.2f} s alone on "
+                 f"{ld['quiet']['threads']} (slowdown {ld['slowdown']:.2f}x); forced 1 thread "
+                 f"{step['loaded_1_thread']:.2f} s, forced 2 threads {step['loaded_2_threads']:.2f} s")
     lines.append(f"written to {OUT}")
     return "\n".join(lines)
 

@@ -34,10 +34,10 @@ def test_only_a_stage_run_by_dvc_records_and_rank_zero_alone(tmp_path, monkeypat
     monkeypatch.setenv("RANK", "1")
     assert timings.record_dvc_stage(1.0) is None
     monkeypatch.setenv("RANK", "0")
-    assert timings.record_dvc_stage(2.0) == tmp_path / "reports" / "timings.csv"
+    written = tmp_path / "reports" / "timings.csv"
+    assert timings.record_dvc_stage(2.0) == written
     assert not (tmp_path / "parent").exists()
-    assert [(r["stage"], r["wall_s"], r["train_steps"]) for r in timings.read_rows(tmp_path / "reports" / "timings.csv")] \
-        == [("eval_cs2k", "2.0", "")]
+    assert [(r["stage"], r["wall_s"], r["train_steps"]) for r in timings.read_rows(written)] == [("eval_cs2k", "2.0", "")]
 
 
 def test_a_file_of_other_columns_is_named_and_kept(tmp_path):

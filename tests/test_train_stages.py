@@ -310,10 +310,16 @@ def test_per_model_learning_rates_make_one_adam_group_each_and_refuse_missing_mo
         make_optimizer(models, {"a": 1e-3})
 
 
+def _write_manifest(folder: Path, dataset: str, width: int) -> None:
+    """The manifest fields smoothness_at_resolution reads, as stages/prepare.py writes them."""
+    (folder / "manifest.json").write_text(json.dumps({"format_version": FORMAT_VERSION, "dataset": dataset,
+                                                      "resolution": [64, width]}))
+
+
 @pytest.mark.parametrize("dataset, width, scale", [("cs", 768, 1.0), ("cs", 128, 1 / 6), ("k", 416, 1.0),
                                                     ("k", 192, 192 / 416)])
 def test_smoothness_weight_follows_the_width_from_the_papers(tmp_path, dataset, width, scale):
-    (tmp_path / "manifest.json").write_text(json.dumps({"format_version": FORMAT_VERSION, "dataset": dataset, "resolution": [64, width]}))
+    _write_manifest(tmp_path, dataset, width)
     weights = TINY.resolved_weights("cs2k")
     scaled, got = smoothness_at_resolution(weights, tmp_path)
     assert got == pytest.approx(scale) and scaled.smoothness == pytest.approx(weights.smoothness * scale)
@@ -321,6 +327,6 @@ def test_smoothness_weight_follows_the_width_from_the_papers(tmp_path, dataset, 
 
 
 def test_smoothness_scaling_names_a_dataset_without_a_paper_resolution(tmp_path):
-    (tmp_path / "manifest.json").write_text(json.dumps({"format_version": FORMAT_VERSION, "dataset": "xx", "resolution": [64, 128]}))
+    _write_manifest(tmp_path, "xx", 128)
     with pytest.raises(ValueError, match=r"manifest.json: dataset 'xx' has no paper resolution"):
         smoothness_at_resolution(TINY.resolved_weights("cs2k"), tmp_path)

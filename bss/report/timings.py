@@ -4,8 +4,8 @@ Under `dvc repro` (DVC gives every stage command DVC_STAGE, its name, and runs i
 stage script replaces its row of `reports/timings.csv` there when it finishes (`stages.cli.run_main`); a run
 outside DVC (a test, a stage command typed by hand) writes nothing. The folder is the command's working
 directory, not DVC_ROOT: `dvc exp run --temp` points DVC_ROOT at the parent project while the stage runs in
-the experiment's own copy, whose timings belong to that experiment. The training loop notes its optimiser steps, their
-seconds and its CPU thread count (`note_training`) so that training stages report steps/s beside the wall
+the experiment's own copy, whose timings belong to that experiment. The training loop notes its optimiser
+steps, their seconds and its CPU thread count (`note_training`) so that training stages report steps/s beside the wall
 time. The file is in git but no DVC output: its numbers change with every machine and every run, while the
 stages' outputs do not (so after a faithful `dvc repro` it is the one file `git status` shows changed).
 `python -m bss.report.timings` prints it as a table with the total (`make repro` does so at the end).
@@ -34,7 +34,8 @@ def note_training(steps: int, seconds: float, threads: int | None) -> None:
 
 
 def _machine() -> str:
-    return f"{platform.machine()} {len(os.sched_getaffinity(0)) if hasattr(os, 'sched_getaffinity') else os.cpu_count()} cores"
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return f"{platform.machine()} {cores} cores"
 
 
 def stage_row(stage: str, wall_s: float) -> dict[str, str]:
