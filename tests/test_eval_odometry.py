@@ -2,11 +2,12 @@
 import math
 
 import numpy as np
+import pandas as pd
 import pytest
 import torch
 
-from bss.evaluate.odometry import (chain_windows, compute_ate, predict_windows, relative_to_first, sequence_ate,
-                                   summarize)
+from bss.evaluate.odometry import (chain_windows, compute_ate, predict_windows, relative_pose_errors,
+                                   relative_to_first, sequence_ate, summarize)
 from bss.geometry import mat2pose_vec, pose_vec2mat
 
 
@@ -107,3 +108,74 @@ def test_predict_windows_reads_each_frame_once_and_batches_windows():
     assert sorted(calls) == list(range(7))
     assert out["a"].shape == (5, 2, 4, 4)
     np.testing.assert_allclose(out["a"].numpy(), windows.numpy(), atol=1e-5)
+
+
+def test_relative_pose_errors_by_hand():
+    """Rotation error = angle of R_pred^T R_true; direction error = angle between translations, scale-free."""
+    true = pose_vec2mat(torch.tensor([[0.0, 0.0, 2.0, 0.0, 0.0, math.radians(10.0)],
+                                      [1.0, 0.0, 0.0, math.radians(4.0), 0.0, 0.0]], dtype=torch.float64))
+    pred = pose_vec2mat(torch.tensor([[0.0, 0.5, 0.5, 0.0, 0.0, math.radians(3.0)],  # 45 deg off, 7 deg short
+                                      [3.0, 0.0, 0.0, math.radians(4.0), 0.0, 0.0]],  # exact up to scale
+                                     dtype=torch.float64))
+    rotation, direction = relative_pose_errors(pred, true)
+    assert rotation.tolist() == pytest.approx([7.0, 0.0], abs=1e-6)
+    assert direction.tolist() == pytest.approx([45.0, 0.0], abs=1e-6)
+    zero = torch.eye(4, dtype=torch.float64).expand(2, 4, 4)
+    rotation, direction = relative_pose_errors(zero, true)
+    assert rotation.tolist() == pytest.approx([10.0, 4.0], abs=1e-6)  # the true rotation's own size
+    assert torch.isnan(direction).all()  # no translation, no direction
+    with pytest.raises(ValueError, match=r"\(N, 4, 4\)"):
+        relative_pose_errors(zero[:1], true)
+
+
+def test_snippet_motion_evaluator_and_table(tmp_path, tiny_data, tiny_params):
+    """evaluate_snippet_motion scores a pose net that outputs the true motion at zero error and the baselines
+    at their hand-computed values on a rendered probe split; the diagnostic table shows each model's row."""
+    from bss.config import load_params
+    from bss.data.snippets import PreparedSplit, read_manifest
+    from bss.evaluate.experiment import Setting, _predict_snippet_motion, evaluate_snippet_motion
+    from bss.evaluate.odometry import rotation_angle_deg
+    from bss.nets import build_model, save_model
+    from bss.report import tables
+
+    data = tiny_data("k", splits={"test": 2, "probe": 2}, height=32, width=96)
+    split = PreparedSplit(data, "probe")
+    true = torch.stack([torch.linalg.inv(torch.from_numpy(split[i].poses[j]).double())
+                        @ torch.from_numpy(split[i].poses[1]).double() for i in range(2) for j in (0, 2)])
+    cfg = {"width": 0.125}
+    save_model(tmp_path / "boot" / "pose.pt", build_model("posenet", **cfg), "posenet", cfg)
+    sizes = {k: v["count"] for k, v in read_manifest(data)["splits"].items()}
+    setting = Setting("cs2k", data, sizes, "cs", "k", load_params(tiny_params({"device": "cpu"})).evaluate,
+                      torch.device("cpu"), tmp_path / "out", tmp_path / "fig")
+    with torch.inference_mode():
+        section = evaluate_snippet_motion(setting, {"boot": tmp_path / "boot", "self": None})
+    m = section.metrics
+    assert m["n_rpe"] == 4 and "self_rpe_rot_deg" not in m and "zero_rpe_dir_deg" not in m
+    assert m["zero_rpe_rot_deg"] == pytest.approx(float(rotation_angle_deg(true[:, :3, :3]).mean()), rel=1e-5)
+    assert m["cv_rpe_rot_deg"] == pytest.approx(m["zero_rpe_rot_deg"])
+    forward = torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64)  # cv: +z to the previous frame, -z to the next
+    signs = torch.tensor([1.0, -1.0, 1.0, -1.0], dtype=torch.float64)[:, None]
+    cos = (true[:, :3, 3] * forward * signs).sum(1) / true[:, :3, 3].norm(dim=1)
+    assert m["cv_rpe_dir_deg"] == pytest.approx(float(torch.rad2deg(torch.arccos(cos)).mean()), rel=1e-5)
+    assert m["cv_rpe_dir_deg"] < 20.0 and m["boot_rpe_rot_deg"] >= 0.0  # the rendered drive goes ahead
+
+    class TruePose(torch.nn.Module):  # each probe snippet's true motion, in the order the evaluator asks
+        calls = iter(range(2))
+
+        def forward(self, frames):
+            i = next(self.calls)
+            return mat2pose_vec(true[2 * i:2 * i + 2].float()).unsqueeze(0)
+
+    with torch.inference_mode():
+        rotation, direction = _predict_snippet_motion(setting, split, {"true": TruePose()})["true"]
+    assert rotation.tolist() == pytest.approx([0.0] * 4, abs=0.05)
+    assert direction.tolist() == pytest.approx([0.0] * 4, abs=0.5)
+
+    info = {"test": "k", "data": {"dataset": "k", "source": "synthetic", "width": 96, "height": 32, "n_test": 2}}
+    table = tables.snippet_motion_table({"cs2k": {"metrics": m, "info": info},
+                                         "cs2cs": {"metrics": {"n_test": 4}, "info": {}}})
+    frame = table.frame.set_index("Method")
+    assert list(frame.index) == ["cs2k: bootstrapped", "cs2k: zero motion", "cs2k: constant velocity (straight ahead)"]
+    assert frame.loc["cs2k: zero motion", "Rotation error °"] == round(m["zero_rpe_rot_deg"], 2)
+    assert pd.isna(frame.loc["cs2k: zero motion", "Direction error °"])
+    assert tables.snippet_motion_table({"cs2cs": {"metrics": {"n_test": 4}, "info": {}}}) is None

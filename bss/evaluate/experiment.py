@@ -3,7 +3,8 @@
 
 Segmentation on split "test" (sup vs boot); depth on "test_depth" when present, else "test" (sup, self,
 boot); ATE on "odom_09" / "odom_10" when present (boot and self pose nets); the semantic-consistency diagnostic
-on "probe" when present (the sup teacher, bss.evaluate.consistency). Trivial baselines
+on "probe" when present (the sup teacher, bss.evaluate.consistency), and there too the relative pose errors
+of the boot and self pose nets (bss.evaluate.odometry). Trivial baselines
 (bss.evaluate.baselines) go through the same code beside them, so that every learned number has a floor next
 to it: constant depth ("const"), zero motion ("zero") and constant velocity ("cv"). Each evaluator is one
 function that loads its checkpoints, scores them and draws its figure, returning a Section; evaluate_experiment
@@ -28,6 +29,7 @@ from bss.evaluate import depth as depth_eval
 from bss.evaluate import odometry
 from bss.evaluate.baselines import ConstantDepth, ConstantVelocity, ZeroMotion
 from bss.evaluate.segmentation import SegmentationMeter, eval_spec
+from bss.geometry import pose_vec2mat
 from bss.io import write_text_atomic
 from bss.nets import load_model, to_device
 from bss.report import figures
@@ -112,7 +114,8 @@ def evaluate_experiment(exp: str, data_dir, folders: Mapping[str, Path | None], 
             "device": str(device), "checkpoints": {}, "widths": {}, "figures": []}
     with torch.inference_mode():
         for key, evaluate in (("segmentation", evaluate_segmentation), ("depth", evaluate_depth),
-                              ("odometry", evaluate_odometry), ("consistency", evaluate_consistency)):
+                              ("odometry", evaluate_odometry), ("snippet_motion", evaluate_snippet_motion),
+                              ("consistency", evaluate_consistency)):
             section = evaluate(setting, folders)
             metrics.update(section.metrics)
             info[key] = section.info
@@ -206,6 +209,32 @@ def evaluate_odometry(s: Setting, folders: Mapping[str, Path | None]) -> Section
             section.metrics[f"{name}_ate{seq}_std"] = stats["std"]
             section.metrics[f"n_ate{seq}"] = stats["n"]
         section.info["sequences"][seq] = {"split": split, "frames": s.sizes[split]}
+    return section
+
+
+def evaluate_snippet_motion(s: Setting, folders: Mapping[str, Path | None]) -> Section:
+    """Does each pose net read its snippet's own motion? Mean rotation and translation-direction errors (degrees)
+    of T_{c->c-1}, T_{c->c+1} on the "probe" snippets' true poses, for boot, self, zero and cv; nothing when
+    the test data has no probe split with poses."""
+    section = Section(info={})
+    if PROBE_SPLIT not in s.sizes:
+        return section
+    split = PreparedSplit(s.data_dir, PROBE_SPLIT)
+    if not split.fields["poses"]:
+        raise ValueError(f"{s.data_dir}: split {PROBE_SPLIT!r} needs poses for the relative pose errors; "
+                         f"it has {split.fields}")
+    models, _ = section.load({"boot": folders["boot"], "self": folders.get("self")}, "pose.pt", "posenet", s.device)
+    models.update(zero=ZeroMotion(), cv=ConstantVelocity())
+    for name, (rotation, direction) in _predict_snippet_motion(s, split, models).items():
+        section.metrics[f"{name}_rpe_rot_deg"] = float(rotation.mean())
+        if not direction.isnan().all():
+            section.metrics[f"{name}_rpe_dir_deg"] = float(direction.nanmean())
+    section.metrics["n_rpe"] = 2 * len(split)
+    section.info = {"split": PROBE_SPLIT, "pairs": 2 * len(split), "baselines": POSE_BASELINES, "metrics": {
+        "<model>_rpe_rot_deg": "mean angle of R_pred^T R_true over the pairs T_{c->c-1}, T_{c->c+1}, degrees; "
+                               "zero motion's is the true rotation's own size",
+        "<model>_rpe_dir_deg": "mean angle between predicted and true translation, degrees (scale-free; none "
+                               "for zero motion)"}}
     return section
 
 
@@ -329,6 +358,23 @@ def _predict_depth(s: Setting, split_name: str, models: dict[str, nn.Module], dr
                 for name in drawn:
                     rows[name].append(depth_eval.disp_to_depth(disps[name][j:j + 1], disps[name].shape[-2:])[0])
     return meters, rows
+
+
+def _predict_snippet_motion(s: Setting, split: PreparedSplit, models: Mapping[str, nn.Module]
+                            ) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
+    """{name: (rotation, direction) errors in degrees, (2N,) each} of each pose net over a snippet split: the
+    pairs T_{c->c-1}, T_{c->c+1} of every snippet in order, against its true camera-to-world poses."""
+    errors: dict[str, list[tuple[torch.Tensor, torch.Tensor]]] = {name: [] for name in models}
+    for i in range(len(split)):
+        sample = split[i]
+        frames = torch.from_numpy(sample.images).permute(0, 3, 1, 2).float().div(255.0).unsqueeze(0).to(s.device)
+        c2w = torch.from_numpy(sample.poses).double()  # (3, 4, 4)
+        true = torch.stack([torch.linalg.inv(c2w[j]) @ c2w[1] for j in (0, 2)])  # T_{c->c-1}, T_{c->c+1}
+        for name, net in models.items():
+            pred = pose_vec2mat(net(frames).reshape(-1, 6)).cpu()
+            errors[name].append(odometry.relative_pose_errors(pred, true))
+    return {name: (torch.cat([r for r, _ in pairs]), torch.cat([d for _, d in pairs]))
+            for name, pairs in errors.items()}
 
 
 def _predict_ate(s: Setting, split_name: str, models: dict[str, nn.Module]) -> dict[str, np.ndarray]:

@@ -10,6 +10,12 @@ Our PoseNet sees 3 frames: (B, 3, 3, H, W) -> (B, 2, 6) = T_{c->c-1}, T_{c->c+1}
 L-frame trajectory is built by CHAINING the windows (0,1,2), (2,3,4), ...: T_{c->0} = T_{c-1->0} T_{c->c-1}
 and T_{c+1->0} = T_{c->0} T_{c->c+1}^-1. SfMLearner's own net sees all 5 frames at once, so our numbers
 include the drift of the chain; the comparison in Table IV is stated with this caveat.
+
+Relative pose errors (a diagnostic, not in the paper) score each 3-frame window's two outputs T_{c->c-1},
+T_{c->c+1} against the truth on labelled snippets: the rotation error is the angle of R_pred^T R_true, the
+translation error the angle between the two translation directions (scale-free, as monocular motion is).
+ATE aligns a scale per snippet and sees translation only, so a net that outputs one constant forward step
+scores near constant velocity there; these errors show whether it reads each snippet's own motion.
 """
 from __future__ import annotations
 
@@ -111,6 +117,29 @@ def sequence_ate(windows: torch.Tensor, cam_to_world: np.ndarray, snippet: int =
     errors = [compute_ate(relative_to_first(cam_to_world[s:s + snippet])[:, :3, 3], chained[n, :, :3, 3])
               for n, s in enumerate(starts)]
     return np.asarray(errors)
+
+
+def rotation_angle_deg(rotation: torch.Tensor) -> torch.Tensor:
+    """Angle of rotation matrices (..., 3, 3) in degrees, from the trace: cos a = (tr R - 1) / 2."""
+    cos = (rotation.diagonal(dim1=-2, dim2=-1).sum(-1) - 1.0) / 2.0
+    return torch.rad2deg(torch.arccos(cos.clamp(-1.0, 1.0)))
+
+
+def relative_pose_errors(pred: torch.Tensor, true: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-transform rotation error and translation-direction error, both in degrees.
+
+    pred, true: (N, 4, 4) rigid transforms. Returns (rotation (N,), direction (N,)); direction is NaN where
+    either translation is zero (no direction), e.g. for the zero-motion baseline.
+    """
+    if pred.dim() != 3 or pred.shape[1:] != (4, 4) or true.shape != pred.shape:
+        raise ValueError(f"pred and true must both be (N, 4, 4); got {tuple(pred.shape)} and {tuple(true.shape)}")
+    pred, true = pred.double(), true.double()
+    rotation = rotation_angle_deg(pred[:, :3, :3].transpose(1, 2) @ true[:, :3, :3])
+    t_pred, t_true = pred[:, :3, 3], true[:, :3, 3]
+    norms = t_pred.norm(dim=1) * t_true.norm(dim=1)
+    cos = (t_pred * t_true).sum(dim=1) / norms.clamp_min(1e-300)
+    direction = torch.where(norms > 0, torch.rad2deg(torch.arccos(cos.clamp(-1.0, 1.0))), torch.nan)
+    return rotation, direction
 
 
 def summarize(errors: Sequence[float]) -> dict[str, float]:

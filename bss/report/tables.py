@@ -259,11 +259,42 @@ def consistency_table(reports: dict) -> Table | None:
                  pd.DataFrame(csv_rows), _markdown(pd.DataFrame(md_rows)), notes)
 
 
+MOTION_MODELS = {"boot": "bootstrapped", "self": "self-supervised only", "zero": "zero motion",
+                 "cv": "constant velocity (straight ahead)"}
+
+
+def snippet_motion_table(reports: dict) -> Table | None:
+    """Diagnostic (not in the paper): does each pose net read its snippet's own motion? Relative pose errors on
+    the probe snippets (bss.evaluate.odometry); None when no experiment was evaluated on a probe split."""
+    exps = [e for e in sorted(reports) if "n_rpe" in reports[e]["metrics"]]
+    if not exps:
+        return None
+    csv_rows, md_rows = [], []
+    for exp in exps:
+        metrics = reports[exp]["metrics"]
+        for model, label in MOTION_MODELS.items():
+            if f"{model}_rpe_rot_deg" not in metrics:
+                continue
+            head = {"Method": f"{exp}: {label}", "Test": reports[exp]["info"].get("test", MISSING),
+                    "Pairs": metrics["n_rpe"]}
+            values = {"Rotation error °": metrics.get(f"{model}_rpe_rot_deg"),
+                      "Direction error °": metrics.get(f"{model}_rpe_dir_deg")}
+            csv_rows.append({**head, **{h: _num(v, 2) for h, v in values.items()}})
+            md_rows.append({**head, **{h: _fmt(_num(v, 2), 2) for h, v in values.items()}})
+    notes = [f"ours — {describe_data(e, reports[e]['info'])}" for e in exps] + [
+        "each 3-frame probe snippet's two outputs T_{c->c-1}, T_{c->c+1} against the true poses: Rotation error is "
+        "the angle of R_pred^T R_true (zero motion's is the true rotation's size), Direction error the angle "
+        "between the predicted and true translations (scale-free; none for zero motion); means over the pairs",
+        "a pose net that reads each snippet's motion scores below both baselines; one that outputs the same "
+        "step for every snippet scores like constant velocity (and still does so in Table IV's ATE)"]
+    return Table("snippet_motion", "Diagnostic — does the pose net read each snippet's motion? (probe snippets, "
+                 "not in the paper)", pd.DataFrame(csv_rows), _markdown(pd.DataFrame(md_rows)), notes)
+
+
 def build_tables(reports: dict) -> list[Table]:
-    """All four tables from loaded reports (see load_reports), and the consistency diagnostic where evaluated."""
-    diagnostic = consistency_table(reports)
-    return [table1(reports), table2(reports), table3(reports), table4(reports)] + (
-        [diagnostic] if diagnostic is not None else [])
+    """All four tables from loaded reports (see load_reports), and the diagnostics where evaluated."""
+    diagnostics = [t for t in (snippet_motion_table(reports), consistency_table(reports)) if t is not None]
+    return [table1(reports), table2(reports), table3(reports), table4(reports)] + diagnostics
 
 
 def table_markdown(table: Table) -> str:
