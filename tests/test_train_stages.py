@@ -14,9 +14,10 @@ from bss.data.classes import CLASSES
 from bss.data.snippets import FORMAT_VERSION, SnippetDataset
 from bss.losses import RECON_TERMS, TERM_NAMES, reconstruction_errors
 from bss.nets import CheckpointError, build_model, load_model, save_model
-from bss.train.bootstrap import PAPER_WIDTH, BootstrapLoss, PoseWarmupLoss, freeze, smoothness_at_resolution
+from bss.train.bootstrap import (PAPER_WIDTH, BootstrapLoss, PoseWarmupLoss, freeze, smoothness_at_resolution,
+                                 through_camera)
 from bss.train.loop import file_sha256, make_optimizer, train
-from bss.train.supervised import supervised_loss
+from bss.train.supervised import FOCAL_KEY, supervised_loss
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = load_params(ROOT / "profiles" / "tiny.yaml")
@@ -153,6 +154,9 @@ def test_supervise_writes_checkpoints_config_and_curves(chain):
     assert {p.name for p in out.iterdir()} == {"depth.pt", "seg.pt", "config.json"}
     seg, meta = load_model(out / "seg.pt", "adapnet", {"num_classes": 11, "width": W.adapnet.width})
     assert meta["extra"]["classes"] == list(CLASSES["cs"])
+    _, meta = load_model(out / "depth.pt", "dispnet")  # the camera its depth is metric for: the train split's fx
+    train_fx = [float(SnippetDataset(chain["data"], "train")[i]["K"][0, 0]) for i in range(2)]
+    assert meta["extra"][FOCAL_KEY] == pytest.approx(train_fx[0]) and train_fx[0] == train_fx[1] > 0
     config = json.loads((out / "config.json").read_text())
     assert config["schedule"]["steps"] == TINY.supervise.steps and config["classes"] == list(CLASSES["cs"])
     assert terms_logged(live) == {"loss", "depth", "segmentation"}
@@ -196,6 +200,60 @@ def test_bootstrap_student_moves_away_from_the_teacher_which_stays_frozen(chain)
     assert terms_logged(warmup) == {"loss", "photometric", "ssim", *RECON_TERMS}
     assert len(logged(warmup, "photometric")) == TINY.bootstrap.pose_warmup_steps
     assert config["schedule"]["pose_lr"] == TINY.bootstrap.pose_lr
+    _, meta = load_model(frozen / "teacher_depth.pt", "dispnet")  # freeze keeps the camera, bootstrap uses it
+    assert config["teacher_focal_px"] == meta["extra"][FOCAL_KEY] > 0
+
+
+def test_teacher_depth_is_seen_through_the_batch_camera():
+    """disp x f_teacher / fx of each item: 100 / 125 for a camera with a longer focal length, 1 for the same."""
+    disp = [torch.full((2, 3, 1, 4, 6), 0.5), torch.full((2, 3, 1, 2, 3), 0.25)]
+    K = torch.tensor([[[125.0, 0, 3], [0, 125.0, 2], [0, 0, 1]], [[100.0, 0, 3], [0, 100.0, 2], [0, 0, 1]]])
+    out = through_camera(disp, 100.0, K)
+    for scale, expected in ((0, (0.4, 0.5)), (1, (0.2, 0.25))):
+        assert out[scale][0].unique().tolist() == pytest.approx([expected[0]])
+        assert out[scale][1].unique().tolist() == pytest.approx([expected[1]])
+
+
+def test_bootstrap_loss_pulls_towards_the_teacher_through_the_snippets_camera(tiny_data):
+    """With teacher_focal = 2 fx the depth prior equals that of a teacher whose inverse depth is doubled; with
+    teacher_focal = fx it is the unscaled teacher's (a copy of the student: 0)."""
+    from bss.nets.dispnet import DepthOutput
+
+    models = nets()
+    models["seg"].set_dropout(False)
+    teacher_depth, teacher_seg = (freeze(copy.deepcopy(models[k])) for k in ("depth", "seg"))
+
+    class Doubled(torch.nn.Module):
+        def forward(self, img):
+            out = teacher_depth(img)
+            return DepthOutput([2 * d for d in out.disps], out.masks)
+
+    snippet_batch = batch_of(SnippetDataset(tiny_data("cs"), "snippets"))  # not zoomed: one fx
+    fx = float(snippet_batch["K"][0, 0, 0])
+    assert torch.all(snippet_batch["K"][:, 0, 0] == fx)
+    weights = TINY.resolved_weights("cs2cs")
+    with torch.no_grad():
+        _, same_camera = BootstrapLoss(weights, teacher_depth, teacher_seg, teacher_focal=fx)(models, snippet_batch)
+        _, twice = BootstrapLoss(weights, teacher_depth, teacher_seg, teacher_focal=2 * fx)(models, snippet_batch)
+        _, doubled = BootstrapLoss(weights, Doubled(), teacher_seg)(models, snippet_batch)
+    assert same_camera["depth_prior"].item() == 0.0
+    assert twice["depth_prior"].item() == pytest.approx(doubled["depth_prior"].item(), rel=1e-6)
+    assert doubled["depth_prior"].item() > 0
+
+
+def test_bootstrap_names_a_teacher_without_its_camera(chain, tmp_path):
+    teacher = tmp_path / "teacher"
+    for name in ("teacher_depth.pt", "teacher_seg.pt", "teacher.json"):
+        (teacher / name).parent.mkdir(parents=True, exist_ok=True)
+        (teacher / name).write_bytes((chain["models"] / "freeze_cs" / name).read_bytes())
+    model, meta = load_model(teacher / "teacher_depth.pt", "dispnet")
+    extra = {k: v for k, v in meta["extra"].items() if k != FOCAL_KEY}
+    save_model(teacher / "teacher_depth.pt", model, "dispnet", meta["cfg"], extra)
+    args = [a if a != str(chain["models"] / "freeze_cs") else str(teacher) for a in chain["boot_args"]]
+    args = [a if not a.endswith("bootstrap_cs2cs") or "live" in a else str(tmp_path / "out") for a in args]
+    with pytest.raises(ValueError, match=r"teacher_depth\.pt: no 'focal_px'.*rerun supervise and freeze"):
+        stage("bootstrap")(args + ["--params", str(ROOT / "profiles" / "tiny.yaml")])
+    assert not (tmp_path / "out").exists()
 
 
 def test_selfsup_trains_depth_and_pose_only_with_four_losses(chain):

@@ -340,6 +340,14 @@ class PreparedSplit:
             self._files[k] = h5py.File(self.dir / self.shards[k], "r")
         return self._files[k]
 
+    def focal_lengths(self) -> np.ndarray:
+        """fx (pixels, at the prepared resolution) of every item, (N,) float32, read without the images."""
+        parts = []
+        for k, name in enumerate(self.shards):
+            with self._reading(name):
+                parts.append(self._file(k)["intrinsics"][:, 0, 0])
+        return np.concatenate(parts)
+
     def __getitem__(self, i: int) -> Sample:
         if not 0 <= i < len(self):
             raise IndexError(f"{self.split}: index {i} out of range [0, {len(self)})")

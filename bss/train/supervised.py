@@ -19,13 +19,14 @@ import dataclasses
 from pathlib import Path
 from typing import Mapping
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from bss.config import NetConfig, ScheduleConfig
 from bss.data.classes import CLASSES, VOID
-from bss.data.snippets import MANIFEST, SnippetDataset, read_manifest
+from bss.data.snippets import MANIFEST, PreparedSplit, SnippetDataset, read_manifest
 from bss.nets import build_model, save_model
 from bss.nets.adapnet import LOSS_WEIGHTS
 from bss.nets.dispnet import MAX_DEPTH
@@ -33,6 +34,8 @@ from bss.train.loop import (TrainResult, close_runtime, config_fingerprint, file
                             init_runtime, run_record, state_dir_for, train, write_json)
 
 TERMS = ("depth", "segmentation")
+# Key of depth.pt's extra: the median fx (pixels) of the training frames, the camera the depth is metric for.
+FOCAL_KEY = "focal_px"
 
 
 def depth_l1_loss(disps: list[torch.Tensor], depth: torch.Tensor) -> torch.Tensor:
@@ -137,7 +140,9 @@ def run(*, dataset: str, data_dir: str | Path, out_dir: str | Path, live_dir: st
                        fingerprint=config_fingerprint(config), desc=f"supervise_{dataset}", progress=progress)
         if runtime.is_main:
             extra = {"stage": f"supervise_{dataset}", "dataset": dataset, "steps": schedule.steps}
-            save_model(out_dir / "depth.pt", depth, "dispnet", depth_cfg, extra)
+            # The camera its depth is metric for: stage 2 sees the teacher's depth through the snippets' camera.
+            focal = float(np.median(PreparedSplit(data_dir, "train").focal_lengths()))
+            save_model(out_dir / "depth.pt", depth, "dispnet", depth_cfg, {**extra, FOCAL_KEY: focal})
             save_model(out_dir / "seg.pt", seg, "adapnet", seg_cfg, {**extra, "classes": classes})
             finish_state(state_dir_for(out_dir))
         return result
