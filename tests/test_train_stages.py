@@ -14,8 +14,8 @@ from bss.data.classes import CLASSES
 from bss.data.snippets import FORMAT_VERSION, SnippetDataset
 from bss.losses import RECON_TERMS, TERM_NAMES, reconstruction_errors
 from bss.nets import CheckpointError, build_model, load_model, save_model
-from bss.train.bootstrap import (PAPER_WIDTH, BootstrapLoss, PoseWarmupLoss, freeze, smoothness_at_resolution,
-                                 through_camera)
+from bss.train.bootstrap import (PAPER_WIDTH, BootstrapLoss, PoseWarmupLoss, camera_ratio, freeze,
+                                 smoothness_at_resolution)
 from bss.train.loop import file_sha256, make_optimizer, train
 from bss.train.supervised import FOCAL_KEY, supervised_loss
 
@@ -201,22 +201,23 @@ def test_bootstrap_student_moves_away_from_the_teacher_which_stays_frozen(chain)
     assert len(logged(warmup, "photometric")) == TINY.bootstrap.pose_warmup_steps
     assert config["schedule"]["pose_lr"] == TINY.bootstrap.pose_lr
     _, meta = load_model(frozen / "teacher_depth.pt", "dispnet")  # freeze keeps the camera, bootstrap uses it
-    assert config["teacher_focal_px"] == meta["extra"][FOCAL_KEY] > 0
+    assert config["teacher_focal_px"] == meta["extra"][FOCAL_KEY] > 0 and config["teacher_scale"] == 1.0
 
 
-def test_teacher_depth_is_seen_through_the_batch_camera():
-    """disp x f_teacher / fx of each item: 100 / 125 for a camera with a longer focal length, 1 for the same."""
-    disp = [torch.full((2, 3, 1, 4, 6), 0.5), torch.full((2, 3, 1, 2, 3), 0.25)]
-    K = torch.tensor([[[125.0, 0, 3], [0, 125.0, 2], [0, 0, 1]], [[100.0, 0, 3], [0, 100.0, 2], [0, 0, 1]]])
-    out = through_camera(disp, 100.0, K)
-    for scale, expected in ((0, (0.4, 0.5)), (1, (0.2, 0.25))):
-        assert out[scale][0].unique().tolist() == pytest.approx([expected[0]])
-        assert out[scale][1].unique().tolist() == pytest.approx([expected[1]])
+def test_the_teacher_is_seen_through_the_snippets_camera(tiny_data, tmp_path):
+    """camera_ratio = teacher focal / the snippets' fx: 1 for the same camera, f / f' for another lens."""
+    from bss.data.snippets import PreparedSplit
+
+    data = tiny_data("k", splits={"snippets": 2, "test": 1}, height=32, width=96)
+    fx = PreparedSplit(data, "snippets").focal_lengths()
+    assert fx.shape == (2,) and fx[0] == fx[1] == SnippetDataset(data, "snippets")[0]["K"][0, 0].item()
+    assert camera_ratio(float(fx[0]), data) == 1.0
+    assert camera_ratio(0.8 * float(fx[0]), data) == pytest.approx(0.8)
 
 
 def test_bootstrap_loss_pulls_towards_the_teacher_through_the_snippets_camera(tiny_data):
-    """With teacher_focal = 2 fx the depth prior equals that of a teacher whose inverse depth is doubled; with
-    teacher_focal = fx it is the unscaled teacher's (a copy of the student: 0)."""
+    """With teacher_scale 2 the depth prior equals that of a teacher whose inverse depth is doubled; with 1 it is
+    the teacher's own (a copy of the student: 0)."""
     from bss.nets.dispnet import DepthOutput
 
     models = nets()
@@ -228,13 +229,11 @@ def test_bootstrap_loss_pulls_towards_the_teacher_through_the_snippets_camera(ti
             out = teacher_depth(img)
             return DepthOutput([2 * d for d in out.disps], out.masks)
 
-    snippet_batch = batch_of(SnippetDataset(tiny_data("cs"), "snippets"))  # not zoomed: one fx
-    fx = float(snippet_batch["K"][0, 0, 0])
-    assert torch.all(snippet_batch["K"][:, 0, 0] == fx)
+    snippet_batch = batch_of(SnippetDataset(tiny_data("cs"), "snippets", augment=True, seed=1))
     weights = TINY.resolved_weights("cs2cs")
     with torch.no_grad():
-        _, same_camera = BootstrapLoss(weights, teacher_depth, teacher_seg, teacher_focal=fx)(models, snippet_batch)
-        _, twice = BootstrapLoss(weights, teacher_depth, teacher_seg, teacher_focal=2 * fx)(models, snippet_batch)
+        _, same_camera = BootstrapLoss(weights, teacher_depth, teacher_seg, teacher_scale=1.0)(models, snippet_batch)
+        _, twice = BootstrapLoss(weights, teacher_depth, teacher_seg, teacher_scale=2.0)(models, snippet_batch)
         _, doubled = BootstrapLoss(weights, Doubled(), teacher_seg)(models, snippet_batch)
     assert same_camera["depth_prior"].item() == 0.0
     assert twice["depth_prior"].item() == pytest.approx(doubled["depth_prior"].item(), rel=1e-6)

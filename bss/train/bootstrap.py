@@ -23,11 +23,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
+import numpy as np
 import torch
 from torch import nn
 
 from bss.config import BootstrapConfig, LossWeights, ModelsConfig, NetConfig, PoseScheduleConfig, ScheduleConfig
-from bss.data.snippets import MANIFEST, SnippetDataset, read_manifest
+from bss.data.snippets import MANIFEST, PreparedSplit, SnippetDataset, read_manifest
 from bss.losses import SnippetTerms, reconstruction_errors, snippet_loss, view_synthesis_terms
 from bss.nets import build_model, load_model, save_model, to_device
 from bss.train.supervised import FOCAL_KEY
@@ -123,17 +124,17 @@ def teacher_focal(meta: Mapping[str, Any], path: Path) -> float:
     return float(focal)
 
 
-def through_camera(teacher_disp: list[torch.Tensor], focal: float, K: torch.Tensor) -> list[torch.Tensor]:
-    """The teacher's inverse depth of frames taken with intrinsics K, from a net trained at focal length `focal`.
+def camera_ratio(teacher_focal: float, data_dir: Path) -> float:
+    """focal_px of the teacher / the median fx of the snippets: the factor on the teacher's inverse depth that
+    shows it through the snippets' camera (1 for the same camera).
 
-    A net that learned depth from images of one camera reads an object's size in pixels; the same object seen
-    with focal length f' looks f'/f as large, so the net's depth is f/f' times the truth. Scaling its inverse
-    depth by f / f' undoes that: a no-op for the training camera, and it also undoes the zoom of the
-    scale-and-crop augmentation. Measured: the cs teacher's scale on k (f 114 px vs 83 px) was 1.47.
-    teacher_disp: list over scales of (B, T, 1, Hs, Ws); K: (B, 3, 3) of the batch (fx at the input size).
+    A net that learned depth from one camera reads an object's size in pixels; through a lens of focal length
+    f' the same object looks f'/f as large, so the net's depth is f/f' times the truth. The snippets' own fx
+    is used, not each augmented batch's: stage 1 trains with the scale-and-crop augmentation on unchanged
+    depth labels, so the teacher already ignores that zoom (scaling by the batch's zoomed fx moved sn2sn's
+    scale from 0.94 to 0.88, the mean zoom). Measured: the cs teacher's scale on k (fx 114 px vs 83 px) is 1.47.
     """
-    ratio = (focal / K[:, 0, 0]).view(-1, 1, 1, 1, 1)
-    return [d * ratio for d in teacher_disp]
+    return teacher_focal / float(np.median(PreparedSplit(data_dir, "snippets").focal_lengths()))
 
 
 @dataclass
@@ -150,7 +151,7 @@ class BootstrapLoss:
     teacher_depth: nn.Module | None = None
     teacher_seg: nn.Module | None = None
     at_input_resolution: bool = True
-    teacher_focal: float | None = None  # the teacher's training focal length (through_camera); None: as is
+    teacher_scale: float = 1.0  # factor on the teacher's inverse depth (camera_ratio)
 
     def __call__(self, nets: Mapping[str, nn.Module], batch: dict) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         frames = batch["images"]
@@ -161,8 +162,7 @@ class BootstrapLoss:
         if self.teacher_depth is not None:
             with torch.no_grad():
                 teacher_disp, _, teacher_probs = predict(self.teacher_depth, self.teacher_seg, frames)
-                if self.teacher_focal is not None:
-                    teacher_disp = through_camera(teacher_disp, self.teacher_focal, batch["K"])
+                teacher_disp = [d * self.teacher_scale for d in teacher_disp]
         poses = nets["pose"](frames)
         terms = SnippetTerms(images=frames, K=batch["K"], disp=disp, mask=mask, poses=poses,
                              probs=probs, teacher_disp=teacher_disp, teacher_probs=teacher_probs)
@@ -184,14 +184,13 @@ class PoseWarmupLoss:
 
     weights: Any
     teacher_depth: nn.Module
-    teacher_focal: float | None = None  # as BootstrapLoss's
+    teacher_scale: float = 1.0  # as BootstrapLoss's
 
     def __call__(self, nets: Mapping[str, nn.Module], batch: dict) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         frames = batch["images"]
         with torch.no_grad():
             disp, _, _ = predict(self.teacher_depth, None, frames)
-            if self.teacher_focal is not None:
-                disp = through_camera(disp, self.teacher_focal, batch["K"])
+            disp = [d * self.teacher_scale for d in disp]
         poses = nets["pose"](frames)
         terms = view_synthesis_terms(SnippetTerms(images=frames, K=batch["K"], disp=disp,
                                                   mask=[torch.ones_like(d) for d in disp], poses=poses))
@@ -240,14 +239,14 @@ def _schedule_kwargs(schedule: ScheduleConfig) -> dict[str, Any]:
 
 
 def warm_up_pose(pose: nn.Module, teacher_depth: nn.Module, data: SnippetDataset, *, schedule: BootstrapConfig,
-                 weights: LossWeights, focal: float, seed: int, state_dir: Path, live_dir: Path | None, runtime,
-                 config: Mapping, desc: str, progress: bool) -> TrainResult:
+                 weights: LossWeights, teacher_scale: float, seed: int, state_dir: Path, live_dir: Path | None,
+                 runtime, config: Mapping, desc: str, progress: bool) -> TrainResult:
     """Train the fresh pose net alone for `schedule.pose_warmup_steps` steps at `schedule.pose_lr` with
     :class:`PoseWarmupLoss`, resumable like any stage (state in `<state_dir>/pose_warmup`).
 
     Its data order is seeded apart from the joint stage's (seed + 1), so the two phases do not start alike.
     """
-    return train({"pose": pose}, PoseWarmupLoss(weights, teacher_depth, focal), data,
+    return train({"pose": pose}, PoseWarmupLoss(weights, teacher_depth, teacher_scale), data,
                  **{**_schedule_kwargs(schedule), "steps": schedule.pose_warmup_steps}, lr=schedule.pose_lr,
                  seed=seed + 1, state_dir=state_dir / "pose_warmup", live_dir=live_dir, runtime=runtime,
                  fingerprint=config_fingerprint({**config, "phase": "pose_warmup"}), desc=f"{desc} pose warm-up",
@@ -293,6 +292,7 @@ def run_bootstrap(*, exp: str, data_dir: str | Path, init_dir: str | Path, teach
     teacher_depth, teacher_meta = load_model(teacher_dir / TEACHER_FILES["depth"], "dispnet", depth_cfg)
     freeze(teacher_depth)
     focal = teacher_focal(teacher_meta, teacher_dir / TEACHER_FILES["depth"])
+    teacher_scale = camera_ratio(focal, data_dir)
     teacher_seg = freeze(load_model(teacher_dir / TEACHER_FILES["seg"], "adapnet", seg_cfg)[0])
     seg.set_dropout(False)  # paper §III-D: S must be at its best inside L_sc
     freeze_batchnorm_statistics(seg)
@@ -314,17 +314,19 @@ def run_bootstrap(*, exp: str, data_dir: str | Path, init_dir: str | Path, teach
             "smoothness_scale": smoothness_scale,
             "consistency_losses_at": "input resolution",
             "teacher_focal_px": focal,
-            "teacher_depth": "inverse depth x teacher_focal_px / the batch's fx (through_camera)",
+            "teacher_scale": teacher_scale,
+            "teacher_depth": "inverse depth x teacher_scale = teacher_focal_px / the snippets' fx (camera_ratio)",
         }
         if runtime.is_main:
             write_json(out_dir / "config.json", {**config, **run_record(runtime, schedule.workers)})
         state_dir = state_dir_for(out_dir)
         if schedule.pose_warmup_steps:
-            warm_up_pose(pose, teacher_depth, data, schedule=schedule, weights=weights, focal=focal, seed=seed,
-                         state_dir=state_dir, live_dir=None if live_dir is None else Path(live_dir) / "pose_warmup",
-                         runtime=runtime, config=config, desc=f"bootstrap_{exp}", progress=progress)
+            warm_up_pose(pose, teacher_depth, data, schedule=schedule, weights=weights, teacher_scale=teacher_scale,
+                         seed=seed, state_dir=state_dir,
+                         live_dir=None if live_dir is None else Path(live_dir) / "pose_warmup", runtime=runtime,
+                         config=config, desc=f"bootstrap_{exp}", progress=progress)
         lrs = {"depth": schedule.lr, "seg": schedule.lr, "pose": schedule.pose_lr}
-        loss = BootstrapLoss(weights, teacher_depth, teacher_seg, teacher_focal=focal)
+        loss = BootstrapLoss(weights, teacher_depth, teacher_seg, teacher_scale=teacher_scale)
         result = train({"depth": depth, "seg": seg, "pose": pose}, loss, data, **_schedule_kwargs(schedule), lr=lrs,
                        seed=seed, state_dir=state_dir, live_dir=live_dir, runtime=runtime,
                        fingerprint=config_fingerprint(config), desc=f"bootstrap_{exp}", progress=progress)
