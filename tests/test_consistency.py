@@ -63,6 +63,7 @@ def test_wrong_middle_frame_is_outvoted_by_right_neighbours():
     assert (c.vote_pixels, c.outvoted, c.vote_target_right, c.vote_neighbours_right) == (
         H * (W - 2 * SHIFT), block, 0, block)
     torch.testing.assert_close(c.motion, torch.full((c.labelled,), float(SHIFT), dtype=torch.float64))
+    assert torch.equal(c.voted, gt[1:2].long())  # the vote puts the right class back on all 4 columns
     meter = ConsistencyMeter(H, W)
     meter.update(c)
     meter.update(c)  # percentages do not change with a second copy; counts double
@@ -87,6 +88,9 @@ def test_wrong_end_frame_outvotes_a_right_middle_frame():
     teacher[2, :, 4:8] = 3
     c = snippet_consistency(torch.full((3, H, W), Z), poses, K, gt, teacher)
     assert (c.outvoted, c.vote_target_right, c.vote_neighbours_right) == (H * 4, H * 4, 0)
+    expected = gt[1].long().clone()
+    expected[:, 6:10] = 3  # the right middle frame, relabelled by the vote where both ends are wrong alike
+    assert torch.equal(c.voted, expected[None])
 
 
 def test_occlusion_shows_in_the_warp_error():
@@ -178,13 +182,31 @@ def test_evaluator_scores_the_teacher_on_the_probe_split(tmp_path, tiny_data, ti
         model.eval()
         meter = ConsistencyMeter(32, 96)
         split = PreparedSplit(data, "probe")
+        middles = {"teacher": [], "voted": [], "truth": []}
         for i in range(len(split)):
             s = split[i]
             teacher = model(torch.from_numpy(s.images).permute(0, 3, 1, 2).float() / 255)[0].argmax(1)
             depth = torch.from_numpy(np.where(s.depth > 0, s.depth, np.inf))
-            meter.update(snippet_consistency(depth, torch.from_numpy(s.poses), torch.from_numpy(s.intrinsics),
-                                             torch.from_numpy(s.labels), teacher))
+            counts = snippet_consistency(depth, torch.from_numpy(s.poses), torch.from_numpy(s.intrinsics),
+                                         torch.from_numpy(s.labels), teacher)
+            meter.update(counts)
+            middles["teacher"].append(teacher[1:-1].numpy())
+            middles["voted"].append(counts.voted.numpy())
+            middles["truth"].append(s.labels[1:-1].astype(np.int64))
     expected = meter.result()
+    truth = np.concatenate(middles["truth"])
+
+    def mean_iou(pred):  # cs and k share their 11 classes, all evaluated; classes in neither pred nor truth skipped
+        labelled = truth != VOID
+        ious = [((pred == c) & (truth == c)).sum() / (((pred == c) | (truth == c)) & labelled).sum()
+                for c in range(11) if (((pred == c) | (truth == c)) & labelled).any()]
+        return 100 * float(np.mean(ious))
+
+    teacher_miou, voted_miou = (mean_iou(np.concatenate(middles[k])) for k in ("teacher", "voted"))
+    assert section.metrics["consistency_vote_miou_teacher"] == pytest.approx(teacher_miou)
+    assert section.metrics["consistency_vote_miou_voted"] == pytest.approx(voted_miou)
+    assert section.metrics["consistency_vote_miou_gain"] == pytest.approx(voted_miou - teacher_miou)
+    assert voted_miou != teacher_miou  # the untrained teacher is outvoted somewhere
     assert section.metrics["n_probe"] == 2 and section.info["pixels"] == expected["pixels"] > 0
     for key in ("disagree", "target_right", "neighbour_right", "gain", "warp_error"):
         assert section.metrics[f"consistency_{key}"] == pytest.approx(expected[key])
@@ -202,13 +224,15 @@ def test_report_table_appears_only_with_probe_metrics():
     info = {"test": "k", "data": {"dataset": "k", "source": "synthetic", "width": 192, "height": 64, "n_test": 64}}
     metrics = {"n_probe": 32, "probe_motion_px_median": 2.13, "probe_motion_px_p90": 7.0,
                "consistency_disagree": 13.44, "consistency_target_right": 28.8, "consistency_neighbour_right": 28.9,
-               "consistency_gain": 0.1, "consistency_vote_gain": -3.25}
+               "consistency_gain": 0.1, "consistency_vote_gain": -3.25, "consistency_vote_miou_teacher": 19.54,
+               "consistency_vote_miou_gain": 0.204}
     assert tables.consistency_table({"cs2cs": {"metrics": {"n_test": 4}, "info": {}}}) is None
     reports = {"cs2k": {"metrics": metrics, "info": info}, "cs2cs": {"metrics": {"n_test": 4}, "info": {}}}
     table = tables.consistency_table(reports)
     row = table.frame.iloc[0]
     assert len(table.frame) == 1 and row["Method"] == "cs2k: teacher (sup)" and row["Test"] == "k"
     assert (row["Snippets"], row["Motion px (median)"], row["Disagree %"], row["Gain pp"]) == (32, 2.1, 13.4, 0.1)
+    assert (row["Middle-frame mIoU"], row["Vote mIoU gain pp"]) == (19.5, 0.2)
     cells = [c.strip() for c in table.markdown.splitlines()[2].split("|")]
     assert "+0.1" in cells and "-3.2" in cells and "—" in cells  # signed gains; absent metrics a dash
     assert [t.name for t in tables.build_tables(reports)][-1] == "consistency"

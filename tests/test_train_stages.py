@@ -4,6 +4,7 @@ import copy
 import csv
 import importlib.util
 import json
+import statistics
 from pathlib import Path
 
 import pytest
@@ -11,11 +12,11 @@ import torch
 
 from bss.config import load_params
 from bss.data.classes import CLASSES
-from bss.data.snippets import FORMAT_VERSION, SnippetDataset
+from bss.data.snippets import FORMAT_VERSION, PreparedSplit, SnippetDataset
 from bss.losses import RECON_TERMS, TERM_NAMES, reconstruction_errors
 from bss.nets import CheckpointError, build_model, load_model, save_model
 from bss.train.bootstrap import (PAPER_WIDTH, BootstrapLoss, PoseWarmupLoss, camera_ratio, freeze,
-                                 smoothness_at_resolution)
+                                 smoothness_at_resolution, teacher_focal)
 from bss.train.loop import file_sha256, make_optimizer, train
 from bss.train.supervised import FOCAL_KEY, supervised_loss
 
@@ -202,12 +203,15 @@ def test_bootstrap_student_moves_away_from_the_teacher_which_stays_frozen(chain)
     assert config["schedule"]["pose_lr"] == TINY.bootstrap.pose_lr
     _, meta = load_model(frozen / "teacher_depth.pt", "dispnet")  # freeze keeps the camera, bootstrap uses it
     assert config["teacher_focal_px"] == meta["extra"][FOCAL_KEY] > 0 and config["teacher_scale"] == 1.0
+    # The student records the snippets' camera, so it can teach a next round (teacher_focal reads it).
+    _, student_meta = load_model(boot / "depth.pt", "dispnet")
+    snippets_fx = PreparedSplit(chain["data"], "snippets").focal_lengths()
+    assert teacher_focal(student_meta, boot / "depth.pt") == pytest.approx(statistics.median(snippets_fx.tolist()))
+    assert snippets_fx.min() > 0
 
 
 def test_the_teacher_is_seen_through_the_snippets_camera(tiny_data, tmp_path):
     """camera_ratio = teacher focal / the snippets' fx: 1 for the same camera, f / f' for another lens."""
-    from bss.data.snippets import PreparedSplit
-
     data = tiny_data("k", splits={"snippets": 2, "test": 1}, height=32, width=96)
     fx = PreparedSplit(data, "snippets").focal_lengths()
     assert fx.shape == (2,) and fx[0] == fx[1] == SnippetDataset(data, "snippets")[0]["K"][0, 0].item()

@@ -348,6 +348,10 @@ class PreparedSplit:
                 parts.append(self._file(k)["intrinsics"][:, 0, 0])
         return np.concatenate(parts)
 
+    def median_focal(self) -> float:
+        """The median fx (pixels) of the split: the camera a depth net trained on it is metric for."""
+        return float(np.median(self.focal_lengths()))
+
     def __getitem__(self, i: int) -> Sample:
         if not 0 <= i < len(self):
             raise IndexError(f"{self.split}: index {i} out of range [0, {len(self)})")

@@ -26,7 +26,9 @@ labels towards each other, not towards the truth. What is not symmetric is the V
 a neighbour on each side, and where both warped neighbours agree with each other but not with it, L_sc pulls
 it twice towards their label and each of them once towards its own. The vote counts measure that: on middle
 frames' labelled pixels valid in both warps, how often the two neighbours outvote the target, and among those,
-how often the neighbours' label is right and how often the target's is.
+how often the neighbours' label is right and how often the target's is. The middle frames' labels with every
+outvoted pixel relabelled to its neighbours' (`voted`) bound what the votes could give: the evaluator scores
+them beside the teacher's own (mean IoU), i.e. what L_sc would add if it obeyed every vote and nothing else.
 
 No outlier mask: this is what L_sc sees with O = 1. Depth 0 means "no measurement" (pixel not counted);
 depth +inf means "at infinity" (the sky), warped by the rotation alone.
@@ -65,7 +67,8 @@ class SnippetCounts:
     vote_pixels: labelled pixels of middle frames valid in both neighbours' warps; outvoted: those where both
     warped neighbours' teacher labels agree with each other and not with the target's; vote_target_right,
     vote_neighbours_right: the outvoted pixels where the target's / the neighbours' label is right;
-    motion: (labelled,) float image motion in pixels of every labelled pixel.
+    motion: (labelled,) float image motion in pixels of every labelled pixel; voted: (T-2, H, W) the middle
+    frames' teacher labels with each outvoted pixel taking its neighbours' label.
     """
 
     labelled: int
@@ -79,6 +82,7 @@ class SnippetCounts:
     vote_target_right: int
     vote_neighbours_right: int
     motion: torch.Tensor
+    voted: torch.Tensor
 
 
 def _check(name: str, t: torch.Tensor, shape: tuple, expected: str) -> None:
@@ -154,7 +158,8 @@ def snippet_consistency(depth: torch.Tensor, poses: torch.Tensor, K: torch.Tenso
                          warp_checked=int(checked.sum()), warp_wrong=int((checked & (gt_s != gt_t)).sum()),
                          vote_pixels=int(both.sum()), outvoted=int(outvoted.sum()),
                          vote_target_right=int((outvoted & (own == truth)).sum()),
-                         vote_neighbours_right=int((outvoted & (left == truth)).sum()), motion=motion)
+                         vote_neighbours_right=int((outvoted & (left == truth)).sum()), motion=motion,
+                         voted=torch.where(outvoted, left, own))
 
 
 class ConsistencyMeter:

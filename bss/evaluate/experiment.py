@@ -28,7 +28,7 @@ from bss.evaluate import consistency
 from bss.evaluate import depth as depth_eval
 from bss.evaluate import odometry
 from bss.evaluate.baselines import ConstantDepth, ConstantVelocity, ZeroMotion
-from bss.evaluate.segmentation import SegmentationMeter, eval_spec
+from bss.evaluate.segmentation import SegmentationMeter, eval_spec, iou_from_confusion, pair_counts
 from bss.geometry import pose_vec2mat
 from bss.io import write_text_atomic
 from bss.nets import load_model, to_device
@@ -255,6 +255,8 @@ def evaluate_consistency(s: Setting, folders: Mapping[str, Path | None]) -> Sect
     sky_at_infinity = read_manifest(s.data_dir)["source"] == "synthetic"
     height, width = split[0].images.shape[1:3]
     meter = consistency.ConsistencyMeter(height, width)
+    classes = spec.num_classes  # the mapped labels are test classes, `classes` = other
+    vote_confusion = {"teacher": 0, "voted": 0}  # middle frames, each (VOID + 1, classes + 1) pixel counts
     for i in range(len(split)):
         sample = split[i]
         images = torch.from_numpy(sample.images).permute(0, 3, 1, 2).float().to(s.device) / 255.0
@@ -263,9 +265,14 @@ def evaluate_consistency(s: Setting, folders: Mapping[str, Path | None]) -> Sect
         depth = torch.from_numpy(sample.depth).to(s.device)
         if sky_at_infinity:
             depth = torch.where(depth > 0, depth, torch.inf)
-        meter.update(consistency.snippet_consistency(depth, torch.from_numpy(sample.poses).to(s.device),
-                                                     torch.from_numpy(sample.intrinsics).to(s.device), gt, teacher))
+        counts = consistency.snippet_consistency(depth, torch.from_numpy(sample.poses).to(s.device),
+                                                 torch.from_numpy(sample.intrinsics).to(s.device), gt, teacher)
+        meter.update(counts)
+        for name, middle in (("teacher", teacher[1:-1]), ("voted", counts.voted)):
+            vote_confusion[name] = vote_confusion[name] + pair_counts(middle, gt[1:-1], classes, classes + 1)
     result = meter.result()
+    vote_miou = {name: iou_from_confusion(cm[:classes], spec.class_names, spec.evaluated).miou
+                 for name, cm in vote_confusion.items()}
     names = {"disagree": "consistency_disagree", "target_right": "consistency_target_right",
              "neighbour_right": "consistency_neighbour_right", "gain": "consistency_gain",
              "warp_error": "consistency_warp_error", "outvoted": "consistency_outvoted",
@@ -273,6 +280,10 @@ def evaluate_consistency(s: Setting, folders: Mapping[str, Path | None]) -> Sect
              "vote_neighbours_right": "consistency_vote_neighbours_right", "vote_gain": "consistency_vote_gain",
              "motion_px_median": "probe_motion_px_median", "motion_px_p90": "probe_motion_px_p90"}
     section.metrics = {metric: result[key] for key, metric in names.items() if not np.isnan(result[key])}
+    if not np.isnan(vote_miou["teacher"]):  # NaN: no evaluated pixel in the middle frames
+        section.metrics.update({"consistency_vote_miou_teacher": vote_miou["teacher"],
+                                "consistency_vote_miou_voted": vote_miou["voted"],
+                                "consistency_vote_miou_gain": vote_miou["voted"] - vote_miou["teacher"]})
     section.metrics["n_probe"] = len(split)
     section.info = {"split": PROBE_SPLIT, "snippets": len(split), "pixels": int(result["pixels"]),
                     "model": "sup (the frozen teacher of stage 2)", "mapping": spec.note,
@@ -297,6 +308,12 @@ def evaluate_consistency(s: Setting, folders: Mapping[str, Path | None]) -> Sect
                                                              "is right",
                         "consistency_vote_gain": "vote_neighbours_right - vote_target_right, percent points: "
                                                  "> 0 when L_sc's pull on a middle frame is towards the truth",
+                        "consistency_vote_miou_teacher": "mean IoU of the teacher's labels of the middle "
+                                                         "frames (all their evaluated pixels), %",
+                        "consistency_vote_miou_voted": "the same with every outvoted pixel relabelled to its "
+                                                       "neighbours' label: what the votes could give at most",
+                        "consistency_vote_miou_gain": "vote_miou_voted - vote_miou_teacher, percent points: "
+                                                      "L_sc's room to raise mean IoU on these snippets",
                         "probe_motion_px_median": "median image motion |p' - p| of the labelled valid pixels, px",
                         "probe_motion_px_p90": "its 90th percentile, px"}}
     return section

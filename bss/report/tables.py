@@ -229,7 +229,9 @@ CONSISTENCY_COLUMNS = {
     "Outvoted %": ("consistency_outvoted", 1, False),
     "Vote: target right %": ("consistency_vote_target_right", 1, False),
     "Vote: neighbours right %": ("consistency_vote_neighbours_right", 1, False),
-    "Vote gain pp": ("consistency_vote_gain", 1, True), "Warp error %": ("consistency_warp_error", 1, False)}
+    "Vote gain pp": ("consistency_vote_gain", 1, True),
+    "Middle-frame mIoU": ("consistency_vote_miou_teacher", 1, False),
+    "Vote mIoU gain pp": ("consistency_vote_miou_gain", 2, True), "Warp error %": ("consistency_warp_error", 1, False)}
 
 
 def consistency_table(reports: dict) -> Table | None:
@@ -253,6 +255,9 @@ def consistency_table(reports: dict) -> Table | None:
         "once in each direction; the warp's own errors count for the target); the Vote columns are what L_sc "
         "can teach: middle-frame pixels where both warped neighbours agree against the target, and who is right "
         "there (Vote gain > 0: towards the truth)",
+        "Middle-frame mIoU: the teacher's mean IoU on the middle frames; Vote mIoU gain: what it becomes, minus "
+        "that, when every outvoted pixel takes its neighbours' label, i.e. the most L_sc could add by obeying "
+        "every vote (the bootstrapped gain over supervised in Table I/II is the one to compare with it)",
         "Warp error: % of pixels where the warped neighbour's ground truth differs from the target's "
         "(occlusion, moving objects, nearest-neighbour sampling)"]
     return Table("consistency", "Diagnostic — can semantic consistency teach? (probe snippets, not in the paper)",

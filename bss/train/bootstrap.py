@@ -23,7 +23,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
-import numpy as np
 import torch
 from torch import nn
 
@@ -134,7 +133,7 @@ def camera_ratio(teacher_focal: float, data_dir: Path) -> float:
     depth labels, so the teacher already ignores that zoom (scaling by the batch's zoomed fx moved sn2sn's
     scale from 0.94 to 0.88, the mean zoom). Measured: the cs teacher's scale on k (fx 114 px vs 83 px) is 1.47.
     """
-    return teacher_focal / float(np.median(PreparedSplit(data_dir, "snippets").focal_lengths()))
+    return teacher_focal / PreparedSplit(data_dir, "snippets").median_focal()
 
 
 @dataclass
@@ -332,7 +331,10 @@ def run_bootstrap(*, exp: str, data_dir: str | Path, init_dir: str | Path, teach
                        fingerprint=config_fingerprint(config), desc=f"bootstrap_{exp}", progress=progress)
         if runtime.is_main:
             extra = {"stage": f"bootstrap_{exp}", "experiment": exp, "steps": schedule.steps}
-            save_model(out_dir / "depth.pt", depth, "dispnet", depth_cfg, extra)
+            # the student's depth is metric for the snippets' camera (its prior was seen through it), which
+            # makes it a teacher of a next round like any supervised depth.pt
+            save_model(out_dir / "depth.pt", depth, "dispnet", depth_cfg,
+                       {**extra, FOCAL_KEY: PreparedSplit(data_dir, "snippets").median_focal()})
             save_model(out_dir / "seg.pt", seg, "adapnet", seg_cfg,
                        {**extra, "classes": seg_meta["extra"].get("classes")})
             save_model(out_dir / "pose.pt", pose, "posenet", pose_cfg, extra)

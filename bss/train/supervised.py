@@ -19,7 +19,6 @@ import dataclasses
 from pathlib import Path
 from typing import Mapping
 
-import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -141,7 +140,7 @@ def run(*, dataset: str, data_dir: str | Path, out_dir: str | Path, live_dir: st
         if runtime.is_main:
             extra = {"stage": f"supervise_{dataset}", "dataset": dataset, "steps": schedule.steps}
             # The camera its depth is metric for: stage 2 sees the teacher's depth through the snippets' camera.
-            focal = float(np.median(PreparedSplit(data_dir, "train").focal_lengths()))
+            focal = PreparedSplit(data_dir, "train").median_focal()
             save_model(out_dir / "depth.pt", depth, "dispnet", depth_cfg, {**extra, FOCAL_KEY: focal})
             save_model(out_dir / "seg.pt", seg, "adapnet", seg_cfg, {**extra, "classes": classes})
             finish_state(state_dir_for(out_dir))
