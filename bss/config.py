@@ -290,6 +290,7 @@ class EvalConfig(_Node):
 class Params(_Node):
     seed: int = param("global seed: initialisation, data order, augmentation", at_least(0))
     device: str = param("auto = CUDA when present, else CPU", one_of(DEVICES))
+    reproducible: bool = param("pin torch's CPU kernels to AVX2 and the threads to the cores (bss.cpu_pins)")
     datasets: dict[str, DatasetConfig] = param("the datasets by name", keys=("dataset", DATASETS), nonempty=True)
     models: ModelsConfig = param("the three networks")
     supervise: ScheduleConfig = param("stage 1's schedule")
@@ -361,7 +362,7 @@ def _types(cls: type) -> dict[str, Any]:
     return typing.get_type_hints(cls)  # the annotations are strings (`from __future__ import annotations`)
 
 
-_EXPECTED = {int: "an integer", float: "a number", str: "a string"}
+_EXPECTED = {int: "an integer", float: "a number", str: "a string", bool: "true or false"}
 
 
 class _Parser:
@@ -427,7 +428,7 @@ class _Parser:
                 return None
             (kind,) = [arg for arg in typing.get_args(kind) if arg is not NoneType]
         accepted = (int, float) if kind is float else (kind,)
-        if isinstance(raw, bool) or not isinstance(raw, accepted):
+        if isinstance(raw, bool) != (kind is bool) or not isinstance(raw, accepted):  # a bool is an int to Python
             self.fail(key, f"expected {_EXPECTED[kind]}{' or null' if optional else ''}, got {raw!r}")
         if kind is float:
             if not math.isfinite(raw):

@@ -5,6 +5,7 @@
 
 seed: 0
 device: auto
+reproducible: false  # the CPU pins of bss.cpu_pins: no use on a GPU
 
 datasets:
   cs:

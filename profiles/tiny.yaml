@@ -4,6 +4,8 @@
 
 seed: 0            # global seed: network initialisation, data order, augmentation
 device: auto       # auto = CUDA when present, else CPU
+reproducible: true # CPU: pin torch's kernels to AVX2 and the threads to the cores, so that a seed trains to the
+                   # same bits on every AVX2 CPU however busy (docs/training.md, "What is the same on every CPU")
 
 datasets:
   # source: synthetic (a rendered stand-in world of the same name) or a real adapter:

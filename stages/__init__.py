@@ -1,0 +1,8 @@
+"""The stage scripts of dvc.yaml, one per stage kind (`python -m stages.<name>`): read args / call bss / write.
+
+Every stage process comes through here first, so that the CPU pins of params' `reproducible` are set before
+any stage loads torch (bss.cpu_pins).
+"""
+from bss.cpu_pins import pin_before_torch
+
+pin_before_torch()

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 from bss.config import Params, load_params
+from bss.cpu_pins import warn_if_unpinned
 from bss.report.figures import plot_training_curves
 from bss.train.loop import is_main_process
 
@@ -26,6 +27,8 @@ def run_training_stage(doc: str, stage_args: Sequence[StageArg],
     parser.add_argument("--curves", type=Path, help="PNG of the training curves to write at the end")
     parser.add_argument("--params", default="params.yaml", type=Path)
     args = parser.parse_args(argv)
-    train(args, load_params(args.params))
+    params = load_params(args.params)
+    warn_if_unpinned(params.reproducible)
+    train(args, params)
     if args.curves and is_main_process():
         plot_training_curves(args.live, args.curves)

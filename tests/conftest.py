@@ -23,7 +23,15 @@ import os
 from pathlib import Path
 
 import pytest
-import torch
+
+from bss.cpu_pins import PINS
+
+# The suite runs on the kernels the stages use (bss.cpu_pins, params' `reproducible`), set before torch loads;
+# a variable set outside (ATEN_CPU_CAPABILITY=default, say) wins, so the suite can run on other kernels.
+for _name, _value in PINS.items():
+    os.environ.setdefault(_name, _value)
+
+import torch  # noqa: E402  (after the pins)
 import yaml
 
 from bss.config import DatasetConfig
@@ -35,8 +43,8 @@ ROOT = Path(__file__).resolve().parents[1]
 # Test tensors are tiny, so intra-op threads gain nothing; on a busy 2-core machine they cost up to 10x
 # (OpenMP threads spin-waiting for a descheduled sibling), so the whole test process uses one (the
 # environment variable keeps bss.train.loop.set_cpu_threads from raising it again).
-os.environ["OMP_NUM_THREADS"] = "1"
-torch.set_num_threads(1)
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # an explicit count runs the suite on it (docs/training.md)
+torch.set_num_threads(int(os.environ["OMP_NUM_THREADS"]))
 DEVICES = ("cpu", "cuda") if torch.cuda.is_available() else ("cpu",)
 TINY_SPLITS = {"train": 4, "snippets": 4, "test": 2}
 WORLD_SEEDS = {"cs": 11, "k": 12, "sn": 13, "sun": 14}  # as params.yaml

@@ -70,19 +70,26 @@ def test_supervised_losses_fall_on_a_fixed_batch(tiny_data, tmp_path):
 
 
 def test_bootstrapped_losses_fall_on_a_fixed_batch(tiny_data, tmp_path):
+    """Margins (docs/training.md, "What is the same on every CPU"): last / first at 60 steps, measured at 1 and
+    2 threads and with numpy's and torch's dispatch at their baselines: the total 0.59-0.60 (bound 0.8), L_om
+    0.35-0.36 (bound 0.6), L_sc's lowest 0.35-0.41 (bound 0.6)."""
     data = SnippetDataset(tiny_data("cs"), "snippets")
     models = nets()
     models["seg"].set_dropout(False)
     teacher_depth, teacher_seg = (freeze(copy.deepcopy(models[k])) for k in ("depth", "seg"))
     loss = BootstrapLoss(TINY.resolved_weights("cs2cs"), teacher_depth, teacher_seg)
-    train(models, loss, data, steps=30, batch_size=4, lr=2e-3, seed=0, state_dir=tmp_path / "state",
-          checkpoint_every=30, log_every=5, live_dir=tmp_path / "live", progress=False)
+    train(models, loss, data, steps=60, batch_size=4, lr=2e-3, seed=0, state_dir=tmp_path / "state",
+          checkpoint_every=60, log_every=5, live_dir=tmp_path / "live", progress=False)
     assert terms_logged(tmp_path / "live") == {"loss", *TERM_NAMES, *RECON_TERMS}
     values = logged(tmp_path / "live", "loss")
     assert values[-1] < 0.8 * values[0], values
-    # Not every term falls: L_om drives O towards 1, which raises the O-weighted L_pho and L_SSIM at first.
-    for term in ("semantic_consistency", "outlier"):
-        assert logged(tmp_path / "live", term)[-1] < 0.8 * logged(tmp_path / "live", term)[0], term
+    # L_om drives O towards 1 (which raises the O-weighted L_pho and L_SSIM at first); it takes ~40 steps here.
+    outlier = logged(tmp_path / "live", "outlier")
+    assert outlier[-1] < 0.6 * outlier[0], outlier
+    # L_sc falls while depth and pose are near their start; it is measured through their warps, so it rises
+    # again once they move (step 25 on): its lowest value is what the segmentation net's learning shows.
+    consistency = logged(tmp_path / "live", "semantic_consistency")
+    assert min(consistency) < 0.6 * consistency[0], consistency
 
 
 # --------------------------------------------------------------------------------- which net learns what

@@ -20,10 +20,12 @@ import sys
 import time
 from pathlib import Path
 
+from bss.cpu_pins import machine_record
 from bss.io import write_text_atomic
 
 TIMINGS = Path("reports/timings.csv")
-COLUMNS = ("stage", "finished_utc", "wall_s", "train_steps", "train_s", "steps_per_s", "cpu_threads", "machine")
+COLUMNS = ("stage", "finished_utc", "wall_s", "train_steps", "train_s", "steps_per_s", "cpu_threads", "machine",
+           "cpu_model", "numpy_simd", "torch_simd", "cpu_pins")  # the last four: bss.cpu_pins.machine_record
 _training: list[tuple[int, float, int | None]] = []  # (steps, seconds, threads) of each training run here
 
 
@@ -46,7 +48,14 @@ def stage_row(stage: str, wall_s: float) -> dict[str, str]:
             "wall_s": f"{wall_s:.1f}", "train_steps": str(steps) if _training else "",
             "train_s": f"{train_s:.1f}" if _training else "",
             "steps_per_s": f"{steps / train_s:.2f}" if steps and train_s > 0 else "",
-            "cpu_threads": "/".join(threads), "machine": _machine()}
+            "cpu_threads": "/".join(threads), "machine": _machine(), **_where()}
+
+
+def _where() -> dict[str, str]:
+    """The machine_record columns: torch's SIMD level is blank for a stage that never loaded torch."""
+    record = machine_record()
+    return {"cpu_model": record["cpu_model"], "numpy_simd": record["numpy_simd"], "torch_simd": record["torch_simd"],
+            "cpu_pins": " ".join(f"{k}={v}" for k, v in record["cpu_pins"].items())}
 
 
 def read_rows(path: str | os.PathLike = TIMINGS) -> list[dict[str, str]]:
@@ -95,8 +104,11 @@ def table(rows: list[dict[str, str]]) -> str:
         lines.append(f"| {r['stage']} | {r['wall_s']} | {share:.0%} | {r['train_steps']} | {r['steps_per_s']} | "
                      f"{r['cpu_threads']} |")
     lines.append(f"| **total** | {total:.1f} ({total / 60:.1f} min) | 100% | | | |")
-    machines = sorted({r["machine"] for r in rows})
-    return "\n".join(lines) + f"\n\nmachine: {', '.join(machines)}"
+    machines = sorted({f"{r['machine']}, {r['cpu_model']}, numpy {r['numpy_simd']}" for r in rows})
+    torch_levels = sorted({r["torch_simd"] for r in rows if r["torch_simd"]})
+    pins = sorted({r["cpu_pins"] for r in rows if r["torch_simd"]})
+    return "\n".join(lines) + (f"\n\nmachine: {'; '.join(machines)}; torch {'/'.join(torch_levels) or '-'}; "
+                                f"CPU pins: {' | '.join(p or 'none' for p in pins) or '-'}")
 
 
 if __name__ == "__main__":

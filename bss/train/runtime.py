@@ -15,6 +15,8 @@ from typing import Any
 import torch
 import torch.distributed as dist
 
+from bss.cpu_pins import machine_record
+
 
 @dataclass(frozen=True)
 class Runtime:
@@ -173,7 +175,8 @@ def set_cpu_allocator() -> bool:
 
 
 def run_record(runtime: Runtime, workers: int) -> dict[str, Any]:
-    """Where a stage ran, for its config.json: the device, and on CPU the thread count its weights depend on
-    (oneDNN and torch split their sums by thread; docs/training.md, "Determinism")."""
+    """Where a stage ran, for its config.json: the device, on CPU the thread count its weights depend on
+    (oneDNN and torch split their sums by thread; docs/training.md, "Determinism"), and the machine: CPU model,
+    numpy's and torch's SIMD levels and the CPU pins in force (bss.cpu_pins)."""
     threads = set_cpu_threads(workers) if runtime.device.type == "cpu" else None
-    return {"device": runtime.device.type, "cpu_threads": threads}
+    return {"device": runtime.device.type, "cpu_threads": threads, "machine": machine_record()}

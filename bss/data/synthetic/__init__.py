@@ -32,12 +32,12 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 import zlib
 from dataclasses import dataclass
 
 import numpy as np
 
+from bss.data.synthetic import fpmath
 from bss.data.synthetic.indoor import IndoorRoom
 from bss.data.synthetic.outdoor import OutdoorWorld
 from bss.data.synthetic.raycast import render
@@ -114,8 +114,8 @@ def render_item(spec: WorldSpec, ref: tuple):
         K = intrinsics(H, W, world.style["hfov"])
         lane = world.style["lane"]
         if kind == "sequence":  # one drive per split: frame index at 10 Hz, ~9 m/s with gentle speed changes
-            along = 60.0 + 0.9 * index + 4.0 * math.sin(index / 40.0)
-            lat = lane + 0.3 * math.sin(index / 25.0)
+            along = 60.0 + 0.9 * index + 4.0 * fpmath.sin(index / 40.0)
+            lat = lane + 0.3 * fpmath.sin(index / 25.0)
             views, span = [(along, lat, 0.0, 0.0, 0.0, index / FPS_OUTDOOR)], 0.0
         else:
             along0 = rng.uniform(50.0, 3000.0)

@@ -5,10 +5,10 @@ sometimes a table in the middle, and wall decor; its camera paths drift slowly w
 """
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
+from bss.data.synthetic import fpmath
 from bss.data.synthetic.items import Slot, WallFrame, build_furniture, table_with_chairs
 from bss.data.synthetic.materials import GLASS, LEAVES, NOISE, PLANKS, SOFT, STRIPES, TILES
 from bss.data.synthetic.scene import CLOTHES, SKIN, Environment, Light, Primitives, class_id, look_pose
@@ -173,7 +173,7 @@ class IndoorRoom:
                 break
         z = rng.uniform(1.2, 1.6)
         # look roughly across the room (as people scanning a room do), not into the nearest wall
-        yaw0 = math.atan2(self.size[0] / 2 - x, self.size[1] / 2 - y) + rng.uniform(-0.9, 0.9)
+        yaw0 = fpmath.arctan2(self.size[0] / 2 - x, self.size[1] / 2 - y) + rng.uniform(-0.9, 0.9)
         pitch0 = rng.uniform(*self.style["pitch"])
         speed, heading = rng.uniform(0.25, 0.5), rng.uniform(-np.pi, np.pi)
         yaw_rate = rng.uniform(-0.25, 0.25)
@@ -182,8 +182,8 @@ class IndoorRoom:
         amp = np.array([0.015, 0.015, 0.01, 0.02, 0.015, 0.01])  # metres / radians of hand shake
 
         def pose(tau):
-            j = (amp[:, None] * np.sin(2 * np.pi * freq * tau + phase)).sum(1)
-            pos = np.array([x + speed * tau * math.sin(heading) + j[0], y + speed * tau * math.cos(heading) + j[1],
+            j = (amp[:, None] * fpmath.sin(2 * np.pi * freq * tau + phase)).sum(1)
+            pos = np.array([x + speed * tau * fpmath.sin(heading) + j[0], y + speed * tau * fpmath.cos(heading) + j[1],
                             z + j[2]])
             return look_pose(pos, yaw0 + yaw_rate * tau + j[3], pitch0 + j[4], j[5])
 

@@ -8,11 +8,11 @@ random draws of a piece happen in the order its builder makes them, so a room is
 from __future__ import annotations
 
 import functools
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from bss.data.synthetic import fpmath
 from bss.data.synthetic.materials import GLASS, NOISE, PLANKS, SPINES, STRIPES, TILES
 from bss.data.synthetic.scene import Primitives, class_id
 
@@ -22,7 +22,7 @@ class WallFrame:
 
     def __init__(self, prims: Primitives, origin, ex, ey, world: str):
         self.p, self.o, self.ex, self.ey, self.world = prims, np.asarray(origin, float), ex, ey, world
-        self.yaw = math.atan2(-ey[0], ey[1])
+        self.yaw = fpmath.arctan2(-ey[0], ey[1])
 
     def box(self, a, b, z, half, name, mat, col, **kw):
         """Box of class `name` centred at (a, b, z) local; half = (along, out, up)."""

@@ -11,6 +11,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from bss.data.synthetic import fpmath
 from bss.data.synthetic.noise import fade, fbm, lattice_hash, pulse
 from bss.data.synthetic.scene import CYL, PLANE, Environment
 
@@ -157,8 +158,8 @@ def texture_coords(kind, local_point, local_normal):
     t = np.where(axis == 2, local_point[:, 1], local_point[:, 2])
     cyl = (kind == CYL) & (axis != 2)
     if cyl.any():  # around the side: arc length
-        rad = np.hypot(local_point[cyl, 0], local_point[cyl, 1])
-        s[cyl] = np.arctan2(local_point[cyl, 1], local_point[cyl, 0]) * rad
+        rad = fpmath.hypot(local_point[cyl, 0], local_point[cyl, 1])
+        s[cyl] = fpmath.arctan2(local_point[cyl, 1], local_point[cyl, 0]) * rad
     return s, t, axis
 
 
@@ -170,7 +171,7 @@ def shade(prims: dict, env: Environment, ids, points, normals, rays, depth, foca
     """
     kind, mat = prims["kind"][ids], prims["mat"][ids]
     yaw = prims["yaw"][ids]
-    cy, sy = np.cos(-yaw), np.sin(-yaw)
+    sy, cy = fpmath.sincos(-yaw)
     q = (points - np.where((kind == PLANE)[:, None], 0.0, prims["center"][ids])).astype(np.float32)
     cy, sy = cy.astype(np.float32), sy.astype(np.float32)
     n, d = normals, rays
@@ -194,7 +195,7 @@ def shade(prims: dict, env: Environment, ids, points, normals, rays, depth, foca
     albedo[order] = albedo.copy()
     light = env.light
     L = np.asarray(light.direction, np.float32)
-    L = L / np.linalg.norm(L)
-    lam = np.clip(n @ L, 0, 1)[:, None]
+    L = L / fpmath.norm3(L)
+    lam = np.clip(fpmath.dot3(n, L), 0, 1)[:, None]
     shading = light.ambient + (1 - light.ambient) * lam * np.asarray(light.tint, np.float32)
     return (albedo * shading).astype(np.float32)

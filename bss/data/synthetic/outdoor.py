@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from bss.data.synthetic import fpmath
 from bss.data.classes import CLASSES, VOID
 from bss.data.synthetic.materials import FACADE, GLASS, LEAVES, NOISE, ROAD, STRIPES, TILES, TWO_TONE
 from bss.data.synthetic.scene import CLOTHES, SKIN, Environment, Light, Primitives, class_id, look_pose
@@ -28,21 +29,23 @@ class RoadLayout:
     markings: tuple  # ((lateral offset, dashed), ...)
 
     def centre(self, y):
-        return self.amp * np.sin(2 * np.pi * y / self.wavelength + self.phase)
+        return self.amp * fpmath.sin(2 * np.pi * y / self.wavelength + self.phase)
 
     def heading(self, y):
         """Angle of the road direction from +y towards +x."""
-        return np.arctan(self.amp * 2 * np.pi / self.wavelength * np.cos(2 * np.pi * y / self.wavelength + self.phase))
+        slope = self.amp * 2 * np.pi / self.wavelength * fpmath.cos(2 * np.pi * y / self.wavelength + self.phase)
+        return fpmath.arctan(slope)
 
     def place(self, along, lat):
         """World (x, y) and box yaw of a point `lat` metres right of the centre line at `along`."""
         psi = self.heading(along)
-        return self.centre(along) + lat * np.cos(psi), along - lat * np.sin(psi), -psi
+        sin, cos = fpmath.sincos(psi)
+        return self.centre(along) + lat * cos, along - lat * sin, -psi
 
     def road_coords(self, p):
         """(along, signed lateral offset) of world points (n, 2 or 3); exact enough for gentle curves."""
         along = p[:, 1]
-        return along, (p[:, 0] - self.centre(along)) * np.cos(self.heading(along))
+        return along, (p[:, 0] - self.centre(along)) * fpmath.cos(self.heading(along))
 
     def region_ids(self, p):
         _, lat = self.road_coords(p)

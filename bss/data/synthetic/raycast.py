@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bss.data.classes import VOID
+from bss.data.synthetic import fpmath
 from bss.data.synthetic.materials import shade
 from bss.data.synthetic.noise import value_noise
 from bss.data.synthetic.scene import BOX, CYL, PLANE, Environment
@@ -24,19 +25,15 @@ _EDGES = np.array([(a, b) for a in range(8) for b in range(a + 1, 8) if bin(a ^ 
 _CORNERS = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], np.float64)  # (8, 3)
 
 
-def _rot_z(yaw):
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-
-
 def _hit_box(oc, d, half, yaw):
     """Ray/oriented-box slab test for rays d (..., 3) from oc = origin - centre -> (t, normal), t = inf on a miss.
 
     Written per axis on (h, w) planes: reductions over a length-3 last axis are slow in numpy.
     """
-    c, s = np.float32(math.cos(yaw)), np.float32(math.sin(yaw))
+    s64, c64 = fpmath.sincos(yaw)
+    c, s = np.float32(c64), np.float32(s64)
     dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
-    ol = _rot_z(-yaw) @ oc
+    ol = (c64 * oc[0] + s64 * oc[1], c64 * oc[1] - s64 * oc[0], oc[2])  # the origin in the box frame
     dls = (c * dx + s * dy, c * dy - s * dx, dz)  # world -> box frame (rotation by -yaw)
     tmin = tmax = None
     enter = []
@@ -87,9 +84,9 @@ def _hit_cyl(oc, d, half):
 def _hit_sphere(oc, d, radius):
     """Ray/sphere test for rays d (..., 3) from oc = origin - centre -> (t, normal)."""
     oc = oc.astype(np.float32)
-    a = (d * d).sum(-1)
-    b = 2 * (d @ oc)
-    c = np.float32(oc @ oc - radius * radius)
+    a = fpmath.dot3(d, d)
+    b = 2 * fpmath.dot3(d, oc)
+    c = np.float32(fpmath.dot3(oc, oc) - radius * radius)
     disc = b * b - 4 * a * c
     with np.errstate(invalid="ignore"):
         t = (-b - np.sqrt(np.maximum(disc, 0))) / (2 * a)
@@ -101,9 +98,11 @@ def _hit_sphere(oc, d, radius):
 @functools.lru_cache(maxsize=16)
 def _camera_rays(height, width, k_flat) -> np.ndarray:
     """Rays K^-1 (u, v, 1) of every pixel (H, W, 3) in the camera frame: z = 1, so t is the depth."""
+    fx, skew, cx, _, fy, cy = k_flat[:6]
+    if skew != 0:
+        raise ValueError(f"the renderer's intrinsics have no skew, got K[0, 1] = {skew}")
     u, v = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
-    pix = np.stack([u, v, np.ones_like(u)], -1)
-    return (pix @ np.linalg.inv(np.asarray(k_flat).reshape(3, 3)).T).astype(np.float32)
+    return np.stack([(u - cx) / fx, (v - cy) / fy, np.ones_like(u)], -1).astype(np.float32)
 
 
 @dataclass(frozen=True)
@@ -148,7 +147,7 @@ def render(prims: dict, env: Environment, K: np.ndarray, c2w: np.ndarray, height
     Depth is the camera-z distance (what depth sensors and the projection of eq. (1) use).
     """
     R, o = c2w[:3, :3], c2w[:3, 3].astype(np.float64)
-    d = _camera_rays(height, width, tuple(np.asarray(K, np.float64).ravel())) @ R.T.astype(np.float32)
+    d = fpmath.rotate(_camera_rays(height, width, tuple(np.asarray(K, np.float64).ravel())), R)
     buf = _HitBuffer.empty(height, width)
     solid = np.nonzero(prims["kind"] != PLANE)[0]
     if len(solid):
@@ -179,11 +178,11 @@ def _screen_boxes(prims, solid, view: _View):
     (u0, u1, v0, v1, half-open), valid for the solids with all corners in front of the camera."""
     c, s, yaw = prims["center"][solid], prims["size"][solid], prims["yaw"][solid]
     K, W, H = view.K, view.width, view.height
-    cy, sy = np.cos(yaw), np.sin(yaw)
+    sy, cy = fpmath.sincos(yaw)
     local = _CORNERS[None] * s[:, None]  # (N, 8, 3)
     world = np.stack([cy[:, None] * local[..., 0] - sy[:, None] * local[..., 1],
                       sy[:, None] * local[..., 0] + cy[:, None] * local[..., 1], local[..., 2]], -1) + c[:, None]
-    cam = (world - view.origin) @ view.rotation  # world -> camera: R^T (p - o)
+    cam = fpmath.rotate(world - view.origin, view.rotation.T)  # world -> camera: R^T (p - o)
     z = cam[..., 2]
     with np.errstate(divide="ignore", invalid="ignore"):
         uu = K[0, 0] * cam[..., 0] / z + K[0, 2]
@@ -216,8 +215,8 @@ def _draw_solids(prims, solid, view: _View, buf: _HitBuffer):
     cam, box = _screen_boxes(prims, solid, view)
     front = cam[..., 2] > NEAR
     n_front = front.sum(1)
-    dists = np.linalg.norm(c - view.origin, axis=1)
-    radius = np.linalg.norm(s, axis=1)
+    dists = fpmath.norm3(c - view.origin)
+    radius = fpmath.norm3(s)
     order = np.argsort(dists, kind="stable")  # near first: far objects then mostly fail the depth test
     order = order[n_front[order] > 0]
     kinds = prims["kind"]
@@ -277,7 +276,7 @@ def _draw_env(env: Environment, o, d, buf: _HitBuffer):
 
 def _sky(sky: dict, d):
     """Sky colour (P, 3) of world rays d (P, 3): a gradient to the zenith and clouds."""
-    dn = d / np.linalg.norm(d, axis=1, keepdims=True)
+    dn = d / fpmath.norm3(d)[:, None]
     e = np.clip(dn[:, 2], 0, 1)[:, None]
     top, horizon = np.asarray(sky["top"], np.float32), np.asarray(sky["horizon"], np.float32)
     col = horizon + (top - horizon) * np.sqrt(e)

@@ -6,11 +6,11 @@ camera-to-world poses in the OpenCV convention (x right, y down, z forward; `loo
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from bss.data.synthetic import fpmath
 from bss.data.classes import CLASSES, VOID
 
 # primitive kinds (the `kind` column)
@@ -94,21 +94,22 @@ class Environment:
 
 def look_pose(pos, yaw, pitch, roll) -> np.ndarray:
     """Camera-to-world (4, 4): forward at heading `yaw` (from +y towards +x), `pitch` > 0 looks down."""
-    fwd = np.array([math.sin(yaw), math.cos(yaw), 0.0])
-    right = np.array([math.cos(yaw), -math.sin(yaw), 0.0])
+    sy, cy = fpmath.sincos(yaw)
+    fwd = np.array([sy, cy, 0.0])
+    right = np.array([cy, -sy, 0.0])
     down = np.array([0.0, 0.0, -1.0])
     R = np.stack([right, down, fwd], 1)  # columns: camera x, y, z in world
-    cp, sp = math.cos(pitch), math.sin(pitch)
+    sp, cp = fpmath.sincos(pitch)
     pitch_m = np.array([[1, 0, 0], [0, cp, sp], [0, -sp, cp]])  # about camera x: optical axis tilts towards down
-    cr, sr = math.cos(roll), math.sin(roll)
+    sr, cr = fpmath.sincos(roll)
     roll_m = np.array([[cr, -sr, 0], [sr, cr, 0], [0, 0, 1]])
     T = np.eye(4)
-    T[:3, :3] = R @ pitch_m @ roll_m
+    T[:3, :3] = fpmath.matmul3(R, pitch_m, roll_m)
     T[:3, 3] = pos
     return T
 
 
 def intrinsics(height: int, width: int, hfov_deg: float) -> np.ndarray:
     """Pinhole K (3, 3) with square pixels and the principal point at the image centre."""
-    f = 0.5 * width / math.tan(math.radians(hfov_deg) / 2)
+    f = 0.5 * width / fpmath.tan(hfov_deg * fpmath.PI / 360)
     return np.array([[f, 0, (width - 1) / 2], [0, f, (height - 1) / 2], [0, 0, 1]], np.float64)
