@@ -7,7 +7,7 @@ VENV := .venv
 BIN := $(abspath $(VENV)/bin)
 export PATH := $(BIN):$(PATH)
 
-.PHONY: setup repro test bench
+.PHONY: setup repro test test-portability bench
 
 # Creates .venv and (re)installs only when requirements.txt or TORCH_SPEC changed.
 setup:
@@ -24,6 +24,11 @@ repro: setup
 
 test: setup
 	python -m pytest -q tests
+
+# The suite at 1 and 2 threads, with numpy's and torch's SIMD dispatch at their defaults and at their baselines
+# (about 4x `make test`), and reports/test_margins.md: how close each threshold on a training outcome came.
+test-portability: setup
+	python tests/portability.py
 
 bench: setup
 	python -m bench

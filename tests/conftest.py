@@ -19,6 +19,7 @@ anywhere).
 from __future__ import annotations
 
 import copy
+import json
 import os
 from pathlib import Path
 
@@ -157,3 +158,26 @@ def write_params(path: Path, overrides: dict | None = None, base: Path = ROOT / 
 def tiny_params(tmp_path):
     """Factory: tiny_params({"supervise.steps": 6}) -> path of profiles/tiny.yaml with those overrides."""
     return lambda overrides=None: write_params(tmp_path / "params.yaml", overrides)
+
+
+MARGINS_ENV = "BSS_MARGINS"  # a JSON-lines file: every `bound` check appends its measured / limit ratio there
+
+
+@pytest.fixture
+def bound(request):
+    """bound(name, measured, limit): assert measured < limit (a training outcome's threshold) and, where
+    BSS_MARGINS names a file, append {test, name, measured, limit, ratio, setting} to it, so that a run under
+    other threads or kernels shows how close each threshold came (Makefile: test-portability)."""
+    def check(name: str, measured: float, limit: float, detail=None) -> None:
+        measured, limit = float(measured), float(limit)
+        path = os.environ.get(MARGINS_ENV)
+        if path:
+            setting = {k: os.environ.get(k, "") for k in ("OMP_NUM_THREADS", "ATEN_CPU_CAPABILITY",
+                                                           "NPY_DISABLE_CPU_FEATURES")}
+            row = {"test": request.node.nodeid, "name": name, "measured": measured, "limit": limit,
+                   "ratio": measured / limit, **setting}
+            with open(path, "a") as f:
+                f.write(json.dumps(row) + "\n")
+        assert measured < limit, (name, measured, limit, detail)
+
+    return check

@@ -79,11 +79,11 @@ def test_data_order_depends_only_on_seed_and_step_and_ranks_partition_the_batch(
         StepSampler(10, 3, seed=1, steps=2, world_size=2)
 
 
-def test_loss_falls_and_every_term_is_logged(tmp_path):
+def test_loss_falls_and_every_term_is_logged(tmp_path, bound):
     _, result = run(tmp_path, steps=40)
     rows = list(csv.DictReader(open(tmp_path / "live/plots/metrics/mse.tsv"), delimiter="\t"))
     assert [int(r["step"]) for r in rows] == list(range(2, 41, 2))
-    assert float(rows[-1]["mse"]) < 0.3 * float(rows[0]["mse"])
+    bound("mse", float(rows[-1]["mse"]), 0.3 * float(rows[0]["mse"]))
     assert {p.stem for p in (tmp_path / "live/plots/metrics").glob("*.tsv")} == {"loss", "mse", "abs"}
     assert result.last_terms["mse"] == pytest.approx(float(rows[-1]["mse"]))
 

@@ -21,7 +21,7 @@ STEPS = 100
 HEIGHT, WIDTH = 64, 192
 
 
-def test_one_snippet_trains_depth_and_motion_from_scratch(tiny_data):
+def test_one_snippet_trains_depth_and_motion_from_scratch(tiny_data, bound):
     data_dir = tiny_data("k", splits={"snippets": 1}, height=HEIGHT, width=WIDTH)
     item = SnippetDataset(data_dir, "snippets")[0]
     batch = {"images": item["images"][None], "K": item["K"][None]}
@@ -43,8 +43,9 @@ def test_one_snippet_trains_depth_and_motion_from_scratch(tiny_data):
     with torch.no_grad():
         _, terms = loss(nets, batch)
         learned = nets["pose"](batch["images"])[0, :, :3]
-    assert terms["recon_error"] < 0.75 * terms["recon_identity"], terms
+    bound("recon_error", terms["recon_error"], 0.75 * terms["recon_identity"], terms)
     cosine = torch.nn.functional.cosine_similarity(learned, true, dim=1)
-    assert (cosine > 0.95).all(), (learned, true)
+    bound("1 - direction cosine", (1 - cosine).max(), 0.05, (learned, true))
     lengths = learned.norm(dim=1)
-    assert lengths.min() > 0.8 * lengths.max(), lengths  # the two neighbours are one step away each
+    # the two neighbours are one step away each
+    bound("0.8 x longest / shortest step", 0.8 * lengths.max() / lengths.min(), 1.0, lengths)

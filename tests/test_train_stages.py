@@ -58,7 +58,7 @@ def batch_of(data, n: int = 2) -> dict:
 
 
 # ------------------------------------------------------------------------------------------- losses fall
-def test_supervised_losses_fall_on_a_fixed_batch(tiny_data, tmp_path):
+def test_supervised_losses_fall_on_a_fixed_batch(tiny_data, tmp_path, bound):
     data = SnippetDataset(tiny_data("cs"), "train")  # no augmentation: every step sees the same 4 frames
     models = nets()
     del models["pose"]
@@ -66,10 +66,10 @@ def test_supervised_losses_fall_on_a_fixed_batch(tiny_data, tmp_path):
           checkpoint_every=30, log_every=5, live_dir=tmp_path / "live", progress=False)
     for term in ("depth", "segmentation"):
         values = logged(tmp_path / "live", term)
-        assert values[-1] < 0.7 * values[0], (term, values)
+        bound(term, values[-1], 0.7 * values[0], values)
 
 
-def test_bootstrapped_losses_fall_on_a_fixed_batch(tiny_data, tmp_path):
+def test_bootstrapped_losses_fall_on_a_fixed_batch(tiny_data, tmp_path, bound):
     """Margins (docs/training.md, "What is the same on every CPU"): last / first at 60 steps, measured at 1 and
     2 threads and with numpy's and torch's dispatch at their baselines: the total 0.59-0.60 (bound 0.8), L_om
     0.35-0.36 (bound 0.6), L_sc's lowest 0.35-0.41 (bound 0.6)."""
@@ -82,14 +82,14 @@ def test_bootstrapped_losses_fall_on_a_fixed_batch(tiny_data, tmp_path):
           checkpoint_every=60, log_every=5, live_dir=tmp_path / "live", progress=False)
     assert terms_logged(tmp_path / "live") == {"loss", *TERM_NAMES, *RECON_TERMS}
     values = logged(tmp_path / "live", "loss")
-    assert values[-1] < 0.8 * values[0], values
+    bound("loss", values[-1], 0.8 * values[0], values)
     # L_om drives O towards 1 (which raises the O-weighted L_pho and L_SSIM at first); it takes ~40 steps here.
     outlier = logged(tmp_path / "live", "outlier")
-    assert outlier[-1] < 0.6 * outlier[0], outlier
+    bound("outlier", outlier[-1], 0.6 * outlier[0], outlier)
     # L_sc falls while depth and pose are near their start; it is measured through their warps, so it rises
     # again once they move (step 25 on): its lowest value is what the segmentation net's learning shows.
     consistency = logged(tmp_path / "live", "semantic_consistency")
-    assert min(consistency) < 0.6 * consistency[0], consistency
+    bound("semantic_consistency (lowest)", min(consistency), 0.6 * consistency[0], consistency)
 
 
 # --------------------------------------------------------------------------------- which net learns what
