@@ -35,7 +35,7 @@ def main(pytest_args: list[str]) -> int:
             print(summary, flush=True)
             if margins.exists():
                 rows += [{**json.loads(line), "setting": label} for line in margins.read_text().splitlines()]
-    REPORT.write_text(table(rows, outcomes))
+            REPORT.write_text(table(rows, outcomes))  # after each setting: an interrupted run keeps what it has
     print(f"wrote {REPORT.relative_to(ROOT)}")
     return max(code for code, _ in outcomes.values())
 
@@ -55,7 +55,7 @@ def table(rows: list[dict], outcomes: dict) -> str:
              "|---|---|" + "---:|" * (len(labels) + 1)]
     for test, name in keys:
         values = [ratio.get((test, name, label)) for label in labels]
-        shown = [f"{v:.3f}" if v is not None else "-" for v in values]
+        shown = [f"{v:.3f}" if v is not None else "not run" for v in values]
         worst = max(v for v in values if v is not None)
         lines.append(f"| {test.split('::')[-1]} | {name} | " + " | ".join(shown) + f" | {worst:.3f} |")
     lines += ["", "| setting | pytest |", "|---|---|"]

@@ -46,3 +46,19 @@ def test_a_file_of_other_columns_is_named_and_kept(tmp_path):
     with pytest.raises(ValueError, match=f"{path}: expected the columns stage"):
         timings.record_stage("prepare_cs", 1.0, path)
     assert path.read_text() == "a,b\n1,2\n"
+
+
+def test_each_row_names_the_cpu_and_the_simd_levels(tmp_path, monkeypatch):
+    import torch  # noqa: F401  (a training stage has torch loaded: its level is in the row)
+
+    from bss import cpu_pins
+
+    for name, value in cpu_pins.PINS.items():
+        monkeypatch.setenv(name, value)
+    path = timings.record_stage("supervise_cs", 5.0, tmp_path / "timings.csv")
+    (row,) = timings.read_rows(path)
+    assert row["cpu_model"] == cpu_pins.cpu_model() != ""
+    assert row["numpy_simd"] == cpu_pins.numpy_simd() and row["numpy_simd"].split()[0].startswith(("X86_V", "NEON"))
+    assert row["torch_simd"] == torch.backends.cpu.get_cpu_capability()
+    assert row["cpu_pins"] == "ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2 MKL_CBWR=AVX2"
+    assert f"{row['cpu_model']}, numpy {row['numpy_simd']}" in timings.table([row])
