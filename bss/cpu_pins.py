@@ -97,13 +97,14 @@ def machine_record() -> dict[str, object]:
 
 
 def warn_if_unpinned(reproducible: bool) -> bool:
-    """One line on stderr when params ask for the pins but this process runs without them (torch was loaded
-    before stages/__init__.py could set them, or a variable was set to something else). Returns True if so."""
+    """One line on stderr when params ask for the pins but this process has none of them set: torch was loaded
+    before stages/__init__.py could set them (a stage run inside another program) and nobody set them by hand.
+    A pin set to another value by hand is the user's choice, recorded in config.json. Returns True if warned."""
     if not reproducible:
         return False
-    off = {k: os.environ.get(k) for k, v in PINS.items() if os.environ.get(k) != v}
-    if off:
-        print(f"bss: params reproducible: true, but this process runs with {off} instead of {PINS}: its CPU "
-              f"kernels are torch's own choice (set them before torch loads, e.g. run the stage as "
-              f"`python -m stages.<name>`)", file=sys.stderr)
-    return bool(off)
+    missing = [name for name in PINS if name not in os.environ]
+    if missing:
+        print(f"bss: params reproducible: true, but {', '.join(missing)} are not set in this process: its CPU "
+              f"kernels are torch's own choice (run the stage as `python -m stages.<name>`, or set "
+              f"{' '.join(f'{k}={v}' for k, v in PINS.items())} before torch loads)", file=sys.stderr)
+    return bool(missing)

@@ -116,10 +116,13 @@ def test_pins_are_set_before_torch_from_the_stages_params(tmp_path):
 
 
 def test_a_stage_warns_when_it_runs_without_the_pins_it_was_asked_for(monkeypatch, capsys):
-    monkeypatch.setenv("ATEN_CPU_CAPABILITY", "default")
+    for name in cpu_pins.PINS:
+        monkeypatch.delenv(name, raising=False)
     assert cpu_pins.warn_if_unpinned(True)
     assert "reproducible: true" in capsys.readouterr().err
     assert not cpu_pins.warn_if_unpinned(False)
-    for name, value in cpu_pins.PINS.items():
-        monkeypatch.setenv(name, value)
+    monkeypatch.setenv("ATEN_CPU_CAPABILITY", "default")  # set by hand: the user's choice, no warning
+    monkeypatch.setenv("ONEDNN_MAX_CPU_ISA", "AVX2")
+    monkeypatch.setenv("MKL_CBWR", "AVX2")
     assert not cpu_pins.warn_if_unpinned(True)
+    assert capsys.readouterr().err == ""
