@@ -70,9 +70,9 @@ def test_supervised_losses_fall_on_a_fixed_batch(tiny_data, tmp_path, bound):
 
 
 def test_bootstrapped_losses_fall_on_a_fixed_batch(tiny_data, tmp_path, bound):
-    """Margins (docs/training.md, "What is the same on every CPU"): last / first at 60 steps, measured at 1 and
-    2 threads and with numpy's and torch's dispatch at their baselines: the total 0.59-0.60 (bound 0.8), L_om
-    0.35-0.36 (bound 0.6), L_sc's lowest 0.35-0.41 (bound 0.6)."""
+    """60 steps: at 30, L_om's last / first was 0.794 on this machine's kernels and 0.805 on the baselines, against
+    0.8. Margins at 1 and 2 threads, default and baseline dispatch: reports/test_margins.md (measured / limit
+    0.73 for the total, 0.57-0.59 for L_om, 0.56-0.59 for L_sc's lowest)."""
     data = SnippetDataset(tiny_data("cs"), "snippets")
     models = nets()
     models["seg"].set_dropout(False)
