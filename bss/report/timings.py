@@ -35,11 +35,6 @@ def note_training(steps: int, seconds: float, threads: int | None) -> None:
     _training.append((steps, seconds, threads))
 
 
-def _machine() -> str:
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return f"{platform.machine()} {cores} cores"
-
-
 def stage_row(stage: str, wall_s: float) -> dict[str, str]:
     steps = sum(s for s, _, _ in _training)
     train_s = sum(t for _, t, _ in _training)
@@ -48,13 +43,15 @@ def stage_row(stage: str, wall_s: float) -> dict[str, str]:
             "wall_s": f"{wall_s:.1f}", "train_steps": str(steps) if _training else "",
             "train_s": f"{train_s:.1f}" if _training else "",
             "steps_per_s": f"{steps / train_s:.2f}" if steps and train_s > 0 else "",
-            "cpu_threads": "/".join(threads), "machine": _machine(), **_where()}
+            "cpu_threads": "/".join(threads), **_where()}
 
 
 def _where() -> dict[str, str]:
-    """The machine_record columns: torch's SIMD level is blank for a stage that never loaded torch."""
+    """The machine columns, from bss.cpu_pins.machine_record: torch's SIMD level is blank for a stage that never
+    loaded torch."""
     record = machine_record()
-    return {"cpu_model": record["cpu_model"], "numpy_simd": record["numpy_simd"], "torch_simd": record["torch_simd"],
+    return {"machine": f"{platform.machine()} {record['cores']} cores", "cpu_model": record["cpu_model"],
+            "numpy_simd": record["numpy_simd"], "torch_simd": record["torch_simd"],
             "cpu_pins": " ".join(f"{k}={v}" for k, v in record["cpu_pins"].items())}
 
 
