@@ -16,6 +16,7 @@ BENCHMARKS = (("matmul", None), ("train_steps", "supervised"), ("train_steps", "
               ("train_steps", "selfsup"), ("networks", None), ("view_synthesis", None), ("render", None),
               ("evaluation", None), ("loaded", None))
 OUT = Path("reports/bench.json")
+BOOTSTRAP_NETWORKS = ("dispnet_train", "dispnet_teacher", "adapnet_train", "adapnet_teacher", "posenet_train")
 
 
 def _machine() -> dict:
@@ -38,8 +39,14 @@ def main() -> None:
         step["mfu"] = step["gflop_per_step"] / step["seconds_per_step"] / peak
     for net in results["networks"]["networks"].values():
         net["mfu"] = net["gflop"] / net["seconds"] / peak
+    nets = results["networks"]["networks"]
+    boot = results["train_steps"]["bootstrap"]
+    # What the bootstrapped step runs of its networks: each student's forward + backward, each teacher's forward.
+    boot["networks_seconds"] = sum(nets[name]["seconds"] for name in BOOTSTRAP_NETWORKS)
+    boot["step_over_networks"] = boot["seconds_per_step"] / boot["networks_seconds"]
     vs = results["view_synthesis"]
     vs["speedup"] = vs["reference_seconds"] / vs["fast_seconds"]
+    vs["torch_path_speedup"] = vs["reference_seconds"] / vs["torch_path_seconds"]
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps(results, indent=2) + "\n")
     print(summary(results))
@@ -54,9 +61,13 @@ def summary(r: dict) -> str:
     nets = r["networks"]
     lines.append(f"networks alone ({nets['batch']}): " + ", ".join(
         f"{name} {n['seconds'] * 1e3:.0f} ms MFU {n['mfu']:.2f}" for name, n in nets["networks"].items()))
+    boot = r["train_steps"]["bootstrap"]
+    lines.append(f"bootstrapped step {boot['seconds_per_step'] * 1e3:.0f} ms = {boot['step_over_networks']:.2f}x "
+                 f"its networks' {boot['networks_seconds'] * 1e3:.0f} ms")
     vs = r["view_synthesis"]
-    lines.append(f"view synthesis: fast {vs['fast_seconds'] * 1e3:.1f} ms vs reference "
-                 f"{vs['reference_seconds'] * 1e3:.1f} ms per snippet batch ({vs['speedup']:.2f}x)")
+    lines.append(f"view synthesis: fast {vs['fast_seconds'] * 1e3:.1f} ms ({vs['fast_path']}), torch path "
+                 f"{vs['torch_path_seconds'] * 1e3:.1f} ms, reference {vs['reference_seconds'] * 1e3:.1f} ms per "
+                 f"snippet batch ({vs['speedup']:.2f}x and {vs['torch_path_speedup']:.2f}x the reference)")
     lines.append(f"renderer: {r['render']['fps']:.1f} frames/s at 416x128 (slowest world; CPU-time rate {r['render']['cpu_fps']:.1f})")
     ev = r["evaluation"]
     lines.append(f"evaluation: class IoU {ev['iou_ms_per_image']:.1f} ms per {ev['iou_resolution']} image on one "

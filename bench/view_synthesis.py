@@ -1,9 +1,13 @@
 """The view-synthesis path alone (warp + photometric + SSIM + semantic consistency, every scale, all four
-directed pairs, forward and backward) against the plain per-scale, per-pair reference in the same run."""
+directed pairs, forward and backward) against the plain per-scale, per-pair reference in the same run: the fused
+path with its C++ kernels (bss.fused_losses), the same path in torch ops (what runs off the CPU), the reference."""
+import os
+
 import torch
 
 from bench.common import interleaved_seconds, peak_rss_mib
 from bench.reference_view_synthesis import reference_view_synthesis
+from bss.fused_losses import ENV_SWITCH, pixel_loss_path
 from bss.losses import SnippetTerms, view_synthesis_terms
 from bss.train.loop import set_cpu_allocator
 
@@ -33,11 +37,22 @@ def _step(fn, batch: SnippetTerms) -> None:
     sum(terms.values()).backward(retain_graph=True)
 
 
+def _with_kernels(on: bool):
+    def step():
+        os.environ[ENV_SWITCH] = "1" if on else "0"
+        _step(view_synthesis_terms, batch)
+
+    batch = make_batch()
+    return step
+
+
 def run() -> dict:
     set_cpu_allocator()  # as the training loop does on CPU
     batch = make_batch()
-    seconds = interleaved_seconds({"fast": lambda: _step(view_synthesis_terms, batch),
+    kernels = pixel_loss_path("cpu")
+    seconds = interleaved_seconds({"fast": _with_kernels(True), "torch_path": _with_kernels(False),
                                    "reference": lambda: _step(reference_view_synthesis, batch)})
-    return {"fast_seconds": seconds["fast"], "reference_seconds": seconds["reference"],
+    return {"fast_seconds": seconds["fast"], "torch_path_seconds": seconds["torch_path"],
+            "reference_seconds": seconds["reference"], "fast_path": kernels,
             "batch": "4 snippets, 64x192, 11 classes", "threads": torch.get_num_threads(),
             "peak_rss_mib": peak_rss_mib()}

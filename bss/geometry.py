@@ -31,6 +31,7 @@ __all__ = [
     "invert_pose",
     "backproject",
     "project",
+    "transfer",
     "bilinear_sample",
     "valid_mask",
     "inverse_warp",
@@ -168,6 +169,44 @@ def project(points: torch.Tensor, K: torch.Tensor, T: torch.Tensor) -> torch.Ten
     xy = cam[:, :2] / z.clamp_min(MIN_DEPTH)  # clamp keeps the rejected branch finite (no NaN gradients)
     xy = torch.where(z > MIN_DEPTH, xy, torch.full_like(xy, _OUTSIDE))
     return xy.reshape(b, 2, h, w).permute(0, 2, 3, 1).contiguous()  # grid_sample reads (x, y) pairs
+
+
+def transfer(depth: torch.Tensor, K: torch.Tensor, T: torch.Tensor) -> torch.Tensor:
+    """Pixel coordinates in camera t' of every pixel of camera t, for S depth maps of the same camera pair at once:
+    ``p' ~ K T_{t->t'} D(p) K^-1 p = D(p) (K R K^-1 p) + K t`` (eq. 1, the same as :func:`project` of
+    :func:`backproject`).
+
+    The depth-free part ``K R K^-1 p`` is one small matmul per camera pair, so each depth map costs three
+    multiply-adds per pixel and no point cloud is materialised: the fused losses transfer every scale's depth
+    of a pair this way. Points behind the source camera are handled as in :func:`project`.
+
+    Args:
+        depth: (B, S, H, W) S depth maps (not inverse depth) of camera t.
+        K: (B, 3, 3) intrinsics of both cameras at (H, W).
+        T: (B, 4, 4) T_{t->t'}.
+    Returns:
+        (B, S, H, W, 2) pixel coordinates (x, y) in frame t'.
+    """
+    _check("depth", depth, (None, None, None, None), "(B, S, H, W)")
+    _check("K", K, (None, 3, 3), "(B, 3, 3)")
+    _check("T", T, (None, 4, 4), "(B, 4, 4)")
+    b, s, h, w = depth.shape
+    _check_batch("K", K, b)
+    _check_batch("T", T, b)
+    grid = create_meshgrid(h, w, normalized_coordinates=False, device=depth.device, dtype=depth.dtype)
+    pix = torch.cat([grid.reshape(1, h * w, 2), grid.new_ones(1, h * w, 1)], dim=2).transpose(1, 2)  # (1,3,HW)
+    k_inv = torch.linalg.inv_ex(K).inverse  # inv_ex: no host sync for an error check
+    # One (B, S, HW) tensor per coordinate, not a stacked (B, S, 3, HW): slicing a stacked tensor costs a
+    # zero-filled full-size gradient per slice in the backward pass.
+    rx, ry, rz = (K @ T[:, :3, :3] @ k_inv @ pix).unsqueeze(1).unbind(2)  # (B, 1, HW) each
+    tx, ty, tz = (K @ T[:, :3, 3:]).unsqueeze(1).unbind(2)  # (B, 1, 1) each
+    d = depth.reshape(b, s, h * w)
+    z = d * rz + tz
+    z_safe = z.clamp_min(MIN_DEPTH)  # keeps the rejected branch finite (no NaN gradients)
+    in_front = z > MIN_DEPTH
+    x = torch.where(in_front, (d * rx + tx) / z_safe, _OUTSIDE)
+    y = torch.where(in_front, (d * ry + ty) / z_safe, _OUTSIDE)
+    return torch.stack([x, y], dim=-1).view(b, s, h, w, 2)  # (x, y) last, as grid_sample reads them
 
 
 def bilinear_sample(src: torch.Tensor, coords: torch.Tensor) -> torch.Tensor:

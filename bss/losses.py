@@ -7,8 +7,9 @@ Two layers: one small function per equation (:func:`photometric_loss` eq. 2, :fu
 with its conventions (means over pixels, the SSIM window, L_sm's normalisation) and re-exported here; the
 training path in this module (:func:`snippet_loss` through :func:`view_synthesis_terms` and
 :func:`prior_terms`) applies them to whole snippets. :func:`prior_terms` calls the per-equation functions;
-:func:`view_synthesis_terms` fuses eqs. 1-4 over all pairs and scales for speed, and is tested against a
-per-pair loop over the per-equation functions (bench/reference_view_synthesis.py) in value and gradient.
+:func:`view_synthesis_terms` fuses eqs. 1-4 over all pairs and scales for speed (one warp of every scale, and
+on CPU the fused kernels of bss.fused_losses), and is tested against a per-pair loop over the per-equation
+functions (bench/reference_view_synthesis.py) in value and gradient, with the kernels and without.
 
 Conventions of the total:
 - Where the consistency losses (eqs. 2-4) of a scale run (`at_input_resolution`, docs/training.md "Scales"):
@@ -33,15 +34,15 @@ from typing import Any, Callable
 import torch
 import torch.nn.functional as F
 
+from bss.fused_losses import photometric_ssim, semantic_consistency
 from bss.geometry import (
     _check,
-    backproject,
     bilinear_sample,
     inverse_warp,
     invert_pose,
     pose_vec2mat,
-    project,
     scale_intrinsics,
+    transfer,
     valid_mask,
 )
 # The per-equation losses, re-exported (see __all__): bss.losses is where the training code and tests import them.
@@ -111,15 +112,41 @@ class _TargetStats:
 
 
 def _ssim_against(stats: _TargetStats, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-    """SSIM(x, y) from the target's precomputed stats; x, y: (N, C, H, W) -> (N, C, H, W).
+    """SSIM(x, y) from the target's precomputed stats; y: (N, C, H, W) or (N, C, S, H, W) (S warps of one
+    target), x and the stats shaped like y or broadcasting over its S axis -> y's shape.
 
     With p = 2 mu_x mu_y and q = mu_y^2: SSIM = (p + c1)(2 s_xy - p + c2) / ((mu_x^2 + c1 + q)(s_x^2 + c2 + s_y^2)),
     where 2 s_xy = 2 E[xy] - p and s_y^2 = E[y^2] - q.
     """
-    mu_y, yy, xy = _box3(torch.cat([y, y * y, x * y], dim=1)).chunk(3, dim=1)
+    moments = torch.cat([y, y * y, x * y], dim=1)
+    mu_y, yy, xy = _box3(moments.flatten(1, -3)).view(moments.shape).chunk(3, dim=1)
     p = stats.two_mu * mu_y
     q = mu_y * mu_y
     return (p + SSIM_C1) * (2.0 * xy - p + SSIM_C2) / ((stats.mu_sq_c1 + q) * (stats.var_c2 + yy - q))
+
+
+def _photometric_ssim_torch(warped: torch.Tensor, target: torch.Tensor, weight: torch.Tensor,
+                            inv_count: torch.Tensor, scale: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """L_pho and L_SSIM summed over pairs, scales and pixels, times `scale`, in torch ops: the path of
+    :func:`bss.fused_losses.photometric_ssim` where its kernel does not run (its docstring has the shapes)."""
+    x = target.unsqueeze(2)  # broadcasts over the S warps
+    stats = _TargetStats.of(target).map(lambda t: t.unsqueeze(2))
+    weight = weight * inv_count[:, :, None, None]
+    pho = ((warped - x).abs().mean(dim=1) * weight).sum() * scale
+    return pho, ((1.0 - _ssim_against(stats, x, warped).mean(dim=1)) * weight).sum() * scale
+
+
+def _semantic_consistency_torch(probs: torch.Tensor, coords: torch.Tensor, weight: torch.Tensor,
+                                inv_count: torch.Tensor, scale: float, target_frames: tuple[int, ...],
+                                source_frames: tuple[int, ...]) -> torch.Tensor:
+    """L_sc summed over pairs, scales and pixels, times `scale`, in torch ops: the path of
+    :func:`bss.fused_losses.semantic_consistency` where its kernel does not run (its docstring has the shapes)."""
+    n, s, h, w, _ = coords.shape
+    stacked = torch.stack(probs, dim=2)  # (B, F, S, C, H, W)
+    pick = lambda frames: _select_frames(stacked, frames).flatten(0, 2)  # noqa: E731  (B*Q*S, C, H, W)
+    warped = bilinear_sample(pick(source_frames), coords.flatten(0, 1))
+    error = (warped - pick(target_frames)).abs().sum(dim=1).view(n, s, h, w)
+    return (error * weight * inv_count[:, :, None, None]).sum() * scale
 
 
 @dataclass
@@ -202,13 +229,18 @@ _SOURCE_FRAMES = (1, 0, 2, 1)
 _index_cache: dict[tuple[tuple[int, ...], torch.device], torch.Tensor] = {}
 
 
+def _index(values: tuple[int, ...], device: torch.device) -> torch.Tensor:
+    """`values` as an index tensor on `device`, made once (no host-to-device copy per call)."""
+    key = (values, device)
+    if key not in _index_cache:
+        _index_cache[key] = torch.tensor(values, device=device)
+    return _index_cache[key]
+
+
 def _select_frames(x: torch.Tensor, frames: tuple[int, ...]) -> torch.Tensor:
     """x[:, frames] as one index_select: one copy forward and one index_add backward, where slicing and cat
-    would zero-fill a full-size gradient per slice. The index lives on x's device once (no host copy per call)."""
-    key = (frames, x.device)
-    if key not in _index_cache:
-        _index_cache[key] = torch.tensor(frames, device=x.device)
-    return x.index_select(1, _index_cache[key])
+    would zero-fill a full-size gradient per slice."""
+    return x.index_select(1, _index(frames, x.device))
 
 
 def _targets(x: torch.Tensor) -> torch.Tensor:
@@ -247,11 +279,6 @@ def _scale_intrinsics_to(K: torch.Tensor, full: tuple[int, int], size: tuple[int
     return scale_intrinsics(K, size[1] / full[1], size[0] / full[0])
 
 
-def _per_pair_mean(error: torch.Tensor, weight: torch.Tensor, inv_count: torch.Tensor) -> torch.Tensor:
-    """Batch mean over the stacked pairs of ``sum_p O V err / |V|``; error, weight (N, 1, H, W), inv_count (N,)."""
-    return ((error * weight).sum(dim=(1, 2, 3)) * inv_count).mean()
-
-
 def view_synthesis_terms(batch: SnippetTerms, at_input_resolution: bool = True) -> dict[str, torch.Tensor]:
     """Consistency losses (eqs. 2-4) summed over depth scales and the 4 directed pairs, each pair's value being
     its batch mean; at the input resolution or at each scale's own size (module docstring). L_sc only at
@@ -260,89 +287,63 @@ def view_synthesis_terms(batch: SnippetTerms, at_input_resolution: bool = True) 
     Returns:
         {"photometric", "ssim"[, "semantic_consistency"]} -> scalar.
     """
-    if not at_input_resolution:
-        return _view_synthesis_at_each_scale(batch)
-    return _view_synthesis_at_input_resolution(batch)
-
-
-def _view_synthesis_at_input_resolution(batch: SnippetTerms) -> dict[str, torch.Tensor]:
-    """view_synthesis_terms with every scale's maps upsampled to the input resolution. All scales and pairs go
-    through one batched back-projection, projection and warp (scales stacked on the batch axis); SSIM's target
-    statistics are computed once per frame."""
     full = tuple(batch.images.shape[-2:])
-    b, n_scales = batch.images.shape[0], len(batch.disp)
-    n = n_scales * b  # snippets of all scales, scale-major: index s * b + i
-    disp = torch.cat([upsampled(d, full) for d in batch.disp])  # (S*B, 3, 1, H, W)
-    mask = torch.cat([upsampled(m, full) for m in batch.mask])
-    k = batch.K.repeat(n_scales, 1, 1)  # (S*B, 3, 3)
-    k_inv = torch.linalg.inv_ex(k).inverse  # inv_ex: no host sync for an error check
-    points = backproject((1.0 / disp).flatten(0, 1), k_inv.repeat_interleave(NUM_FRAMES, 0))
-    per_pair_target = lambda t, m: _targets(t.unflatten(0, (m, NUM_FRAMES))).flatten(0, 1)  # noqa: E731
-    t_pairs = _pair_transforms(batch.poses).repeat(n_scales, 1, 1)  # (S*B*4, 4, 4)
-    coords = project(per_pair_target(points, n), k.repeat_interleave(NUM_PAIRS, 0), t_pairs)  # (S*B*4, H, W, 2)
-    # Per-pixel weight O * V of each pair and 1/|V| of each pair's image.
-    valid = valid_mask(coords, *full)
-    weight = _targets(mask).flatten(0, 1) * valid
-    inv_count = 1.0 / valid.sum(dim=(1, 2, 3)).clamp_min(1.0)
-    repeat = lambda t: t.repeat(n_scales, *([1] * (t.dim() - 1)))  # noqa: E731  (B*4, ...) -> (S*B*4, ...)
-    target = repeat(_targets(batch.images).flatten(0, 1))
-    warped = bilinear_sample(repeat(_sources(batch.images).flatten(0, 1)), coords)
-    stats = _TargetStats.of(batch.images.flatten(0, 1)).map(lambda t: repeat(per_pair_target(t, b)))
-    pho = _per_pair_mean((warped - target).abs().mean(dim=1, keepdim=True), weight, inv_count)
-    ssim_ = _per_pair_mean(1.0 - _ssim_against(stats, target, warped).mean(dim=1, keepdim=True), weight, inv_count)
-    # Each mean above is over the S*B*4 stacked pairs; x S*4 makes it the sum over scales and pairs of batch means.
-    terms = {"photometric": n_scales * NUM_PAIRS * pho, "ssim": n_scales * NUM_PAIRS * ssim_}
-    probs_at = {} if batch.probs is None else {tuple(p.shape[-2:]): p for p in batch.probs}
-    seg_scales = [s for s, d in enumerate(batch.disp) if tuple(d.shape[-2:]) in probs_at]
-    if seg_scales:
-        # Detached geometry and mask: L_sc trains the segmentation network only (paper §III-C).
-        pairs = b * NUM_PAIRS
-        rows = torch.cat([torch.arange(s * pairs, (s + 1) * pairs, device=coords.device) for s in seg_scales])
-        probs = torch.cat([upsampled(probs_at[tuple(batch.disp[s].shape[-2:])], full) for s in seg_scales])
-        warped_probs = bilinear_sample(_sources(probs).flatten(0, 1), coords.detach()[rows])
-        error = (warped_probs - _targets(probs).flatten(0, 1)).abs().sum(dim=1, keepdim=True)
-        terms["semantic_consistency"] = len(seg_scales) * NUM_PAIRS * _per_pair_mean(
-            error, weight.detach()[rows], inv_count[rows])
-    return terms
-
-
-def _view_synthesis_at_each_scale(batch: SnippetTerms) -> dict[str, torch.Tensor]:
-    """view_synthesis_terms at each scale's own size (SfMLearner, vid2depth): the frames area-downsampled, the
-    intrinsics scaled. All pairs of a scale go through one batched projection and warp; every frame is
-    back-projected once per scale, and SSIM's target statistics are computed once per frame and scale."""
-    full = tuple(batch.images.shape[-2:])
-    b = batch.images.shape[0]
-    per_pair_target = lambda t: _targets(t.unflatten(0, (b, NUM_FRAMES))).flatten(0, 1)  # noqa: E731
     t_pairs = _pair_transforms(batch.poses)
     probs_at = {} if batch.probs is None else {tuple(p.shape[-2:]): p for p in batch.probs}
-    pho, ssim_, sc = [], [], []
+    if at_input_resolution:
+        # Every scale's inverse depth, mask and softmax upsampled to the input resolution, scales on axis 2.
+        seg_scales = [s for s, d in enumerate(batch.disp) if tuple(d.shape[-2:]) in probs_at]
+        return _consistency_terms(batch.images, batch.K, torch.cat([upsampled(d, full) for d in batch.disp], dim=2),
+                                  torch.cat([upsampled(m, full) for m in batch.mask], dim=2), t_pairs,
+                                  [upsampled(probs_at[tuple(batch.disp[s].shape[-2:])], full) for s in seg_scales],
+                                  seg_scales)
+    # At each scale's own size (SfMLearner, vid2depth): the frames area-downsampled, the intrinsics scaled.
+    totals: dict[str, torch.Tensor] = {}
     for disp, mask in zip(batch.disp, batch.mask):
         size = tuple(disp.shape[-2:])
-        k = _scale_intrinsics_to(batch.K, full, size)
-        k_inv = torch.linalg.inv_ex(k).inverse  # inv_ex: no host sync for an error check
-        points = backproject((1.0 / disp).flatten(0, 1), k_inv.repeat_interleave(NUM_FRAMES, 0))
-        coords = project(per_pair_target(points), k.repeat_interleave(NUM_PAIRS, 0), t_pairs)  # (B*4, Hs, Ws, 2)
-        # Per-pixel weight O * V of each pair and 1/|V| of each pair's image.
-        valid = valid_mask(coords, *size)
-        weight = _targets(mask).flatten(0, 1) * valid
-        inv_count = 1.0 / valid.sum(dim=(1, 2, 3)).clamp_min(1.0)
-        images = batch.images_at(size)
-        target = _targets(images).flatten(0, 1)
-        warped = bilinear_sample(_sources(images).flatten(0, 1), coords)
-        stats = _TargetStats.of(images.flatten(0, 1)).map(per_pair_target)  # once per frame, not per pair
-        pho.append(_per_pair_mean((warped - target).abs().mean(dim=1, keepdim=True), weight, inv_count))
-        ssim_.append(_per_pair_mean(1.0 - _ssim_against(stats, target, warped).mean(dim=1, keepdim=True), weight,
-                                    inv_count))
-        probs = probs_at.get(size)
-        if probs is not None:
-            # Detached geometry and mask: L_sc trains the segmentation network only (paper §III-C).
-            warped_probs = bilinear_sample(_sources(probs).flatten(0, 1), coords.detach())
-            error = (warped_probs - _targets(probs).flatten(0, 1)).abs().sum(dim=1, keepdim=True)
-            sc.append(_per_pair_mean(error, weight.detach(), inv_count))
-    # Each value above averaged over the B*4 stacked pairs; x4 makes it the sum over pairs of batch means.
-    terms = {"photometric": NUM_PAIRS * torch.stack(pho).sum(), "ssim": NUM_PAIRS * torch.stack(ssim_).sum()}
-    if sc:
-        terms["semantic_consistency"] = NUM_PAIRS * torch.stack(sc).sum()
+        probs = [probs_at[size]] if size in probs_at else []
+        terms = _consistency_terms(batch.images_at(size), _scale_intrinsics_to(batch.K, full, size), disp, mask,
+                                   t_pairs, probs, [0] if probs else [])
+        for name, value in terms.items():
+            totals[name] = totals[name] + value if name in totals else value
+    return totals
+
+
+def _consistency_terms(images: torch.Tensor, K: torch.Tensor, disp: torch.Tensor, mask: torch.Tensor,
+                       t_pairs: torch.Tensor, probs: list[torch.Tensor], seg_scales: list[int]
+                       ) -> dict[str, torch.Tensor]:
+    """Eqs. 2-4 for S depth maps per frame at the frames' resolution, summed over the S maps and the 4 directed
+    pairs, each pair's value being its batch mean.
+
+    Every map of a directed pair warps the same source frame, so the S maps ride along the rows of one sampling
+    grid: the source (B*4, 3, H, W) is sampled at a (B*4, S*H, W) grid and nothing is repeated per map.
+    Coordinates come from :func:`bss.geometry.transfer` (no point cloud); the losses from bss.fused_losses.
+
+    Args:
+        images: (B, 3, 3, H, W) frames; K: (B, 3, 3) at (H, W); t_pairs: (B*4, 4, 4) T_{t->t'} of the pairs.
+        disp, mask: (B, 3, S, H, W) inverse depth and outlier mask of every frame, S maps.
+        probs: softmax (B, 3, C, H, W) of the maps listed in `seg_scales` (indices into S), or [] (no L_sc).
+    """
+    b, _, n_maps, h, w = disp.shape
+    pairs = b * NUM_PAIRS
+    depth = _targets(1.0 / disp).flatten(0, 1)  # (B*4, S, H, W) of each pair's target
+    coords = transfer(depth, K.repeat_interleave(NUM_PAIRS, 0), t_pairs)  # (B*4, S, H, W, 2)
+    grid = coords.view(pairs, n_maps * h, w, 2)
+    # Per-pixel weight O * V of each pair and map, (B*4, S, H, W), and 1/|V| of each, (B*4, S).
+    valid = valid_mask(grid, h, w).view(pairs, n_maps, h, w)
+    weight = _targets(mask).flatten(0, 1) * valid
+    inv_count = 1.0 / valid.sum(dim=(2, 3)).clamp_min(1.0)
+    warped = bilinear_sample(_sources(images).flatten(0, 1), grid).view(pairs, 3, n_maps, h, w)
+    # Each sum over pairs, maps and pixels divided by B: the sum over maps and pairs of each pair's batch mean.
+    pho, ssim_ = photometric_ssim(warped, _targets(images).flatten(0, 1), weight, inv_count, 1.0 / b,
+                                  _photometric_ssim_torch)
+    terms = {"photometric": pho, "ssim": ssim_}
+    if seg_scales:
+        # Detached geometry and mask: L_sc trains the segmentation network only (paper §III-C).
+        rows = _index(tuple(seg_scales), coords.device)
+        terms["semantic_consistency"] = semantic_consistency(
+            probs, coords.detach().index_select(1, rows), weight.detach().index_select(1, rows),
+            inv_count.index_select(1, rows), 1.0 / b, _TARGET_FRAMES, _SOURCE_FRAMES, _semantic_consistency_torch)
     return terms
 
 
@@ -410,7 +411,6 @@ def reconstruction_errors(images: torch.Tensor, disp: torch.Tensor, poses: torch
 
     images: (B, 3, 3, H, W); disp: (B, 3, 1, H, W) finest-scale inverse depth; poses: (B, 2, 6); K: (B, 3, 3).
     """
-    b, h, w = images.shape[0], images.shape[-2], images.shape[-1]
     target, source = _targets(images).flatten(0, 1), _sources(images).flatten(0, 1)  # (B*4, 3, H, W)
     depth_t = _targets(1.0 / disp).flatten(0, 1)
     warped, valid = inverse_warp(source, depth_t, _pair_transforms(poses), K.repeat_interleave(4, 0))

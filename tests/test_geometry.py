@@ -18,6 +18,7 @@ from bss.geometry import (
     pose_vec2mat,
     project,
     scale_intrinsics,
+    transfer,
     valid_mask,
 )
 
@@ -128,6 +129,31 @@ class TestProjection:
             return project(backproject(depth, torch.linalg.inv(K)), K, pose_vec2mat(vec))
 
         assert torch.autograd.gradcheck(eq1, (depth, vec))
+
+    def test_eq1_transfer_of_several_depth_maps_equals_project_of_backproject(self, dtype, device, intrinsics):
+        gen = torch.Generator().manual_seed(5)
+        depth = (torch.rand(2, 3, 4, 5, generator=gen, dtype=dtype) * 4 + 1).to(device).requires_grad_()
+        vec = (torch.rand(2, 6, generator=gen, dtype=dtype) * 0.2 - 0.1).to(device).requires_grad_()
+        K = intrinsics(2, dtype=dtype, device=device)
+        T = pose_vec2mat(vec)
+        got = transfer(depth, K, T)  # (2, 3, 4, 5, 2): the 3 maps at once
+        want = torch.stack([project(backproject(depth[:, s:s + 1], torch.linalg.inv(K)), K, T) for s in range(3)], 1)
+        torch.testing.assert_close(got, want)
+        g_got = torch.autograd.grad(got.square().sum(), (depth, vec))
+        g_want = torch.autograd.grad(want.square().sum(), (depth, vec))
+        for a, b in zip(g_got, g_want):
+            torch.testing.assert_close(a, b)
+
+    def test_eq1_transfer_rejects_points_behind_the_camera_and_passes_gradcheck(self, intrinsics):
+        K = intrinsics(1)
+        T = pose_vec2mat(torch.tensor([[0.0, 0.0, -3.0, 0.0, 0.0, 0.0]], dtype=torch.float64))
+        depth = torch.tensor([2.0, 5.0], dtype=torch.float64).view(1, 2, 1, 1).expand(1, 2, 6, 8)
+        coords = transfer(depth, K, T)  # the plane at 2 m moves behind the camera, the one at 5 m stays in front
+        assert valid_mask(coords[:, 0], 6, 8).sum() == 0 and valid_mask(coords[:, 1], 6, 8).sum() > 0
+        gen = torch.Generator().manual_seed(4)
+        depth = (torch.rand(1, 2, 3, 4, dtype=torch.float64, generator=gen) + 2.0).requires_grad_()
+        vec = torch.tensor([[0.13, -0.07, 0.05, 0.02, -0.03, 0.04]], dtype=torch.float64, requires_grad=True)
+        assert torch.autograd.gradcheck(lambda d, v: transfer(d, K, pose_vec2mat(v)), (depth, vec))
 
     def test_bad_shapes(self, intrinsics):
         K = intrinsics(2)

@@ -1,17 +1,27 @@
 """Eqs. 1-4: the fused view-synthesis path of bss.losses (view_synthesis_terms, what trains) equals the per-pair
-loop over the per-equation functions (bench/reference_view_synthesis.py), in value and in gradient (float64)."""
+loop over the per-equation functions (bench/reference_view_synthesis.py), in value and in gradient (float64), with
+the fused kernels of bss.fused_losses and with the torch path that replaces them off the CPU."""
 import pytest
 import torch
 
+from bss.fused_losses import ENV_SWITCH
+
 from bench.reference_view_synthesis import reference_view_synthesis
 from bss.losses import view_synthesis_terms
+
+
+@pytest.fixture(params=["kernels", "torch"])
+def loss_path(request, monkeypatch):
+    """Both paths of the fused losses: the C++ kernels (where they build) and the torch ops."""
+    monkeypatch.setenv(ENV_SWITCH, "1" if request.param == "kernels" else "0")
+    return request.param
 
 
 @pytest.mark.parametrize("at_input_resolution", [True, False])
 @pytest.mark.parametrize("semantic", [True, False])
 @pytest.mark.parametrize("batch", [1, 3])
 def test_eqs2_4_fused_path_equals_the_per_equation_functions_in_value_and_gradient(snippet, batch, semantic,
-                                                                                    at_input_resolution):
+                                                                                    at_input_resolution, loss_path):
     terms = snippet(batch=batch, seed=batch, semantic=semantic, grad=True)
     fused = view_synthesis_terms(terms, at_input_resolution)
     reference = reference_view_synthesis(terms, at_input_resolution)
@@ -29,7 +39,8 @@ def test_eqs2_4_fused_path_equals_the_per_equation_functions_in_value_and_gradie
 
 
 @pytest.mark.parametrize("at_input_resolution", [True, False])
-def test_eqs2_4_fused_path_equals_the_per_equation_functions_in_float32(snippet, device, at_input_resolution):
+def test_eqs2_4_fused_path_equals_the_per_equation_functions_in_float32(snippet, device, at_input_resolution,
+                                                                        loss_path):
     terms = snippet(batch=2, dtype=torch.float32, device=device)
     fused = view_synthesis_terms(terms, at_input_resolution)
     reference = reference_view_synthesis(terms, at_input_resolution)

@@ -28,6 +28,7 @@ from torch import nn
 
 from bss.config import BootstrapConfig, LossWeights, ModelsConfig, NetConfig, PoseScheduleConfig, ScheduleConfig
 from bss.data.snippets import MANIFEST, PreparedSplit, SnippetDataset, read_manifest
+from bss.fused_losses import pixel_loss_path
 from bss.losses import SnippetTerms, reconstruction_errors, snippet_loss, view_synthesis_terms
 from bss.nets import build_model, load_model, save_model, to_device
 from bss.train.supervised import FOCAL_KEY
@@ -312,6 +313,7 @@ def run_bootstrap(*, exp: str, data_dir: str | Path, init_dir: str | Path, teach
             "batchnorm": "student normalises with the supervised running statistics; affine parameters train",
             "smoothness_scale": smoothness_scale,
             "consistency_losses_at": "input resolution",
+            "consistency_losses_by": pixel_loss_path(runtime.device),
             "teacher_focal_px": focal,
             "teacher_scale": teacher_scale,
             "teacher_depth": "inverse depth x teacher_scale = teacher_focal_px / the snippets' fx (camera_ratio)",
@@ -370,6 +372,7 @@ def run_selfsup(*, exp: str, data_dir: str | Path, out_dir: str | Path, live_dir
             "init": {"dispnet": file_record(dispnet.init)},
             "smoothness_scale": smoothness_scale,
             "consistency_losses_at": "each scale's size",
+            "consistency_losses_by": pixel_loss_path(runtime.device),
         }
         if runtime.is_main:
             write_json(out_dir / "config.json", {**config, **run_record(runtime, schedule.workers)})

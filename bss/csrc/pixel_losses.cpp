@@ -1,0 +1,343 @@
+// The fused CPU kernels of bss.fused_losses: L_pho (eq. 2) and L_SSIM (eq. 3) of S warps of each target frame,
+// and L_sc (eq. 4), each computing a plane's losses and their gradients in one pass over it, in the forward pass
+// (bss.losses' torch path is the same equations); the backward pass only scales the gradients. Measured: running
+// the kernels again in the backward pass with the incoming gradients, instead of storing gradient maps, was 2x
+// slower.
+//
+// Why by hand: the torch path makes ~40 passes over the full-resolution warps (SSIM's five box filters, their
+// padding and layout copies, the masks, forward and backward), and on a 2-core CPU it is bound by that memory
+// traffic; here every plane is read once and stays in cache while its 3x3 statistics, losses and gradients are
+// computed. Everything is IEEE + - * / in a fixed order (no -march, no contraction), so the result is the same
+// on every x86-64 CPU and for every thread count: planes are independent and their sums are added in order.
+//
+#include <torch/extension.h>
+
+#include <ATen/Parallel.h>
+
+#include <algorithm>
+#include <cmath>
+#include <vector>
+
+namespace {
+
+constexpr double kC1 = 0.01 * 0.01;
+constexpr double kC2 = 0.03 * 0.03;
+
+inline int64_t reflect_row(int64_t i, int64_t n) {  // padded index 0..n+1 -> source index
+  return i == 0 ? 1 : (i == n + 1 ? n - 2 : i - 1);
+}
+
+// dst (H+2) x (W+2) = src (H x W) with one pixel of reflection padding.
+template <typename T>
+void pad_reflect(const T* src, T* dst, int64_t H, int64_t W) {
+  const int64_t Wp = W + 2;
+  for (int64_t i = 0; i < H + 2; ++i) {
+    const T* row = src + reflect_row(i, H) * W;
+    T* out = dst + i * Wp;
+    out[0] = row[1];
+    for (int64_t j = 0; j < W; ++j) out[j + 1] = row[j];
+    out[W + 1] = row[W - 2];
+  }
+}
+
+// out (H x W) = 3x3 box sums of a padded (H+2) x (W+2) array; rows: scratch of (H+2) x W.
+template <typename T>
+void box_sum(const T* pad, T* out, T* rows, int64_t H, int64_t W) {
+  const int64_t Wp = W + 2;
+  for (int64_t i = 0; i < H + 2; ++i) {
+    const T* p = pad + i * Wp;
+    T* r = rows + i * W;
+    for (int64_t j = 0; j < W; ++j) r[j] = p[j] + p[j + 1] + p[j + 2];
+  }
+  for (int64_t i = 0; i < H; ++i) {
+    const T* a = rows + i * W;
+    T* o = out + i * W;
+    for (int64_t j = 0; j < W; ++j) o[j] = a[j] + a[j + W] + a[j + 2 * W];
+  }
+}
+
+// The adjoint of box_sum: gpad ((H+2) x (W+2)) = the sum of g (H x W) over the windows that cover each padded
+// pixel; cols: scratch of (H+2) x W.
+template <typename T>
+void box_sum_adjoint(const T* g, T* gpad, T* cols, int64_t H, int64_t W) {
+  const int64_t Wp = W + 2;
+  for (int64_t i = 0; i < H + 2; ++i) {
+    T* c = cols + i * W;
+    std::fill(c, c + W, T(0));
+    for (int64_t k = std::max<int64_t>(0, i - 2); k <= std::min<int64_t>(H - 1, i); ++k) {
+      const T* gr = g + k * W;
+      for (int64_t j = 0; j < W; ++j) c[j] += gr[j];
+    }
+  }
+  for (int64_t i = 0; i < H + 2; ++i) {
+    const T* c = cols + i * W;
+    T* o = gpad + i * Wp;
+    o[0] = c[0];
+    o[1] = c[0] + c[1];
+    for (int64_t j = 2; j < W; ++j) o[j] = c[j - 2] + c[j - 1] + c[j];
+    o[W] = c[W - 2] + c[W - 1];
+    o[W + 1] = c[W - 1];
+  }
+}
+
+// dst (H x W) = the gradient of a reflection-padded array folded back onto its source (adjoint of pad_reflect).
+template <typename T>
+void fold_reflect(const T* gpad, T* dst, int64_t H, int64_t W) {
+  const int64_t Wp = W + 2;
+  std::fill(dst, dst + H * W, T(0));
+  for (int64_t i = 0; i < H + 2; ++i) {
+    const T* g = gpad + i * Wp;
+    T* row = dst + reflect_row(i, H) * W;
+    for (int64_t j = 0; j < W; ++j) row[j] += g[j + 1];
+    row[1] += g[0];
+    row[W - 2] += g[W + 1];
+  }
+}
+
+template <typename T>
+T sign(T v) {
+  return T((v > T(0)) - (v < T(0)));  // 0 at 0, as torch's abs backward
+}
+
+// L_pho and L_SSIM. warped (P, C, S, H, W): S warps of pair p's source; target (P, C, H, W); weight (P, S, H, W)
+// = O * V; inv_count (P, S) = 1 / max(|V|, 1); scale = 1 / B. Per pixel, with m = weight * inv_count * scale / C:
+//   L_pho = sum m * |y - x|,   L_SSIM = sum m * (1 - SSIM(x, y)),
+// SSIM over a 3x3 box window with reflection padding, c1 = 0.01^2, c2 = 0.03^2 (bss.loss_equations.ssim).
+// With need_grad, also the gradients of each loss in warped and in weight. One work unit per (pair, scale).
+template <typename T>
+std::vector<at::Tensor> photometric_ssim_impl(const at::Tensor& warped, const at::Tensor& target,
+                                              const at::Tensor& weight, const at::Tensor& inv_count, double scale,
+                                              bool need_grad) {
+  const int64_t P = warped.size(0), C = warped.size(1), S = warped.size(2), H = warped.size(3), W = warped.size(4);
+  const int64_t HW = H * W, HWp = (H + 2) * (W + 2);
+  const T* y_all = warped.data_ptr<T>();
+  const T* x_all = target.data_ptr<T>();
+  const T* w_all = weight.data_ptr<T>();
+  const T* ic_all = inv_count.data_ptr<T>();
+  at::Tensor pho_y, ssim_y, pho_w, ssim_w;
+  if (need_grad) {
+    pho_y = at::empty_like(warped), ssim_y = at::empty_like(warped);
+    pho_w = at::empty_like(weight), ssim_w = at::empty_like(weight);
+  }
+  std::vector<double> sums(2 * P * S, 0.0);  // per (pair, scale): L_pho, L_SSIM
+  const T c1 = T(kC1), c2 = T(kC2), ninth = T(1) / T(9);
+  at::parallel_for(0, P * S, 1, [&](int64_t begin, int64_t end) {
+    std::vector<T> xp(HWp), yp(HWp), tmp(HWp), rows((H + 2) * W);
+    std::vector<T> sx(HW), sy(HW), sxx(HW), syy(HW), sxy(HW), lp(HW), ls(HW), ga(HW), gb(HW), gc(HW);
+    std::vector<T> pa(HWp), pb(HWp), pc(HWp), gpad(HWp);
+    // without a gradient, the gradient maps go to scratch that nothing reads
+    std::vector<T> sink(need_grad ? 0 : 3 * HW);
+    for (int64_t unit = begin; unit < end; ++unit) {
+      const int64_t p = unit / S, s = unit % S;
+      const T* w = w_all + unit * HW;
+      const T m_scale = ic_all[unit] * T(scale) / T(C);  // m = w * m_scale
+      double pho = 0.0, dssim = 0.0;
+      T* gw_p = need_grad ? pho_w.data_ptr<T>() + unit * HW : sink.data();
+      T* gw_s = need_grad ? ssim_w.data_ptr<T>() + unit * HW : sink.data() + HW;
+      std::fill(gw_p, gw_p + HW, T(0));
+      std::fill(gw_s, gw_s + HW, T(0));
+      for (int64_t c = 0; c < C; ++c) {
+        const T* x = x_all + (p * C + c) * HW;
+        const T* y = y_all + ((p * C + c) * S + s) * HW;
+        const int64_t plane = ((p * C + c) * S + s) * HW;
+        T* gy_p = need_grad ? pho_y.data_ptr<T>() + plane : sink.data() + 2 * HW;
+        pad_reflect(x, xp.data(), H, W);
+        pad_reflect(y, yp.data(), H, W);
+        box_sum(xp.data(), sx.data(), rows.data(), H, W);
+        box_sum(yp.data(), sy.data(), rows.data(), H, W);
+        for (int64_t k = 0; k < HWp; ++k) tmp[k] = xp[k] * xp[k];
+        box_sum(tmp.data(), sxx.data(), rows.data(), H, W);
+        for (int64_t k = 0; k < HWp; ++k) tmp[k] = yp[k] * yp[k];
+        box_sum(tmp.data(), syy.data(), rows.data(), H, W);
+        for (int64_t k = 0; k < HWp; ++k) tmp[k] = xp[k] * yp[k];
+        box_sum(tmp.data(), sxy.data(), rows.data(), H, W);
+        // Per pixel: the two losses' terms into lp, ls (summed below, in order, in double), and the gradients. No
+        // loop-carried sum here, so the compiler can vectorise this loop without reordering any addition.
+        for (int64_t k = 0; k < HW; ++k) {
+          const T mx = sx[k] * ninth, my = sy[k] * ninth;
+          const T n1 = T(2) * mx * my + c1;
+          const T n2 = T(2) * (sxy[k] * ninth - mx * my) + c2;
+          const T d1 = mx * mx + my * my + c1;
+          const T d2 = (sxx[k] * ninth - mx * mx) + (syy[k] * ninth - my * my) + c2;
+          const T inv_d = T(1) / (d1 * d2);
+          const T ssim = n1 * n2 * inv_d;
+          const T diff = y[k] - x[k];
+          const T m = w[k] * m_scale;
+          const T abs_diff = diff < T(0) ? -diff : diff;
+          lp[k] = m * abs_diff;
+          ls[k] = m * (T(1) - ssim);
+          gw_p[k] += abs_diff * m_scale;
+          gw_s[k] += (T(1) - ssim) * m_scale;
+          gy_p[k] = sign(diff) * m;
+          // d(-m SSIM) / d(mu_y, E[y^2], E[xy]) of this window; mu = box_sum / 9 is applied in the adjoint below.
+          // 1/d1 = d2 inv_d and 1/d2 = d1 inv_d: one division per pixel instead of four.
+          ga[k] = -m * (T(2) * mx * (n2 - n1) * inv_d - T(2) * my * ssim * (d2 * inv_d - d1 * inv_d));
+          gb[k] = m * ssim * (d1 * inv_d);
+          gc[k] = -m * (T(2) * n1 * inv_d);
+        }
+        for (int64_t k = 0; k < HW; ++k) {
+          pho += double(lp[k]);
+          dssim += double(ls[k]);
+        }
+        if (!need_grad) continue;
+        box_sum_adjoint(ga.data(), pa.data(), rows.data(), H, W);
+        box_sum_adjoint(gb.data(), pb.data(), rows.data(), H, W);
+        box_sum_adjoint(gc.data(), pc.data(), rows.data(), H, W);
+        for (int64_t k = 0; k < HWp; ++k) gpad[k] = (pa[k] + T(2) * yp[k] * pb[k] + xp[k] * pc[k]) * ninth;
+        fold_reflect(gpad.data(), ssim_y.data_ptr<T>() + plane, H, W);
+      }
+      sums[2 * unit] = pho;
+      sums[2 * unit + 1] = dssim;
+    }
+  });
+  double pho = 0.0, dssim = 0.0;
+  for (int64_t u = 0; u < P * S; ++u) {
+    pho += sums[2 * u];
+    dssim += sums[2 * u + 1];
+  }
+  at::Tensor losses = at::empty({2}, warped.options());
+  losses.data_ptr<T>()[0] = T(pho);
+  losses.data_ptr<T>()[1] = T(dssim);
+  if (!need_grad) return {losses};
+  return {losses, pho_y, ssim_y, pho_w, ssim_w};
+}
+
+void check_cpu(std::initializer_list<const at::Tensor*> tensors, at::ScalarType dtype) {
+  for (const at::Tensor* t : tensors) {
+    TORCH_CHECK(t->device().is_cpu() && t->is_contiguous() && t->scalar_type() == dtype,
+                "expected contiguous CPU tensors of one dtype");
+  }
+}
+
+std::vector<at::Tensor> photometric_ssim(const at::Tensor& warped, const at::Tensor& target, const at::Tensor& weight,
+                                         const at::Tensor& inv_count, double scale, bool need_grad) {
+  TORCH_CHECK(warped.dim() == 5, "warped: expected (P, C, S, H, W), got ", warped.sizes());
+  const int64_t P = warped.size(0), C = warped.size(1), S = warped.size(2), H = warped.size(3), W = warped.size(4);
+  TORCH_CHECK(H >= 2 && W >= 2, "warped: SSIM's reflection padding needs H, W >= 2, got ", warped.sizes());
+  TORCH_CHECK(target.sizes() == at::IntArrayRef({P, C, H, W}), "target: expected (P, C, H, W), got ", target.sizes());
+  TORCH_CHECK(weight.sizes() == at::IntArrayRef({P, S, H, W}), "weight: expected (P, S, H, W), got ", weight.sizes());
+  TORCH_CHECK(inv_count.sizes() == at::IntArrayRef({P, S}), "inv_count: expected (P, S), got ", inv_count.sizes());
+  check_cpu({&warped, &target, &weight, &inv_count}, warped.scalar_type());
+  return AT_DISPATCH_FLOATING_TYPES(warped.scalar_type(), "photometric_ssim", [&] {
+    return photometric_ssim_impl<scalar_t>(warped, target, weight, inv_count, scale, need_grad);
+  });
+}
+
+// L_sc: the sum over the Q directed pairs of each snippet, S' scales and pixels of m * sum_c |P_t'(p')_c - P_t(p)_c|,
+// m = weight * inv_count * scale, P_t'(p') sampled bilinearly at pixel p' (grid_sample's align_corners=True, zeros
+// outside). probs: S' tensors (B, F, C, H, W), one per scale; coords (B*Q, S', H, W, 2) pixel (x, y) in the source;
+// weight (B*Q, S', H, W); inv_count (B*Q, S'); targets, sources: the pairs' frames. With need_grad, also
+// dL_sc / d probs. One work unit per (snippet, scale): its pairs run in order and write only its own planes.
+template <typename T>
+std::vector<at::Tensor> semantic_impl(const std::vector<at::Tensor>& probs, const at::Tensor& coords,
+                                      const at::Tensor& weight, const at::Tensor& inv_count, double scale,
+                                      const std::vector<int64_t>& targets, const std::vector<int64_t>& sources,
+                                      bool need_grad) {
+  const int64_t S = int64_t(probs.size()), B = probs[0].size(0), F = probs[0].size(1), C = probs[0].size(2),
+                H = probs[0].size(3), W = probs[0].size(4), Q = int64_t(targets.size()), HW = H * W;
+  const T* xy_all = coords.data_ptr<T>();
+  const T* w_all = weight.data_ptr<T>();
+  const T* ic_all = inv_count.data_ptr<T>();
+  std::vector<at::Tensor> grads;
+  if (need_grad) {
+    for (const at::Tensor& p : probs) grads.push_back(at::empty_like(p));
+  }
+  std::vector<double> sums(B * S, 0.0);
+  at::parallel_for(0, B * S, 1, [&](int64_t begin, int64_t end) {
+    for (int64_t unit = begin; unit < end; ++unit) {
+      const int64_t b = unit / S, s = unit % S;
+      const T* frames = probs[s].data_ptr<T>() + b * F * C * HW;  // plane c of frame f at (f * C + c) * HW
+      T* g_frames = need_grad ? grads[s].data_ptr<T>() + b * F * C * HW : nullptr;
+      if (need_grad) std::fill(g_frames, g_frames + F * C * HW, T(0));
+      double total = 0.0;
+      for (int64_t q = 0; q < Q; ++q) {
+        const int64_t pair = (b * Q + q) * S + s;  // index of (pair, scale) in coords, weight and inv_count
+        const T* xy = xy_all + pair * HW * 2;
+        const T* w = w_all + pair * HW;
+        const T m_scale = ic_all[pair] * T(scale);
+        const T* src = frames + sources[q] * C * HW;
+        const T* tgt = frames + targets[q] * C * HW;
+        T* g_src = need_grad ? g_frames + sources[q] * C * HW : nullptr;
+        T* g_tgt = need_grad ? g_frames + targets[q] * C * HW : nullptr;
+        for (int64_t k = 0; k < HW; ++k) {
+          const T m = w[k] * m_scale;
+          if (m == T(0)) continue;  // outside V or O = 0: no contribution and no gradient
+          // Bilinear corners and weights; a corner outside the frame gets weight 0 and reads pixel 0 (zeros padding).
+          const T x = xy[2 * k], y = xy[2 * k + 1];
+          const T fx0 = std::floor(x), fy0 = std::floor(y);
+          T w00 = 0, w01 = 0, w10 = 0, w11 = 0;
+          int64_t i00 = 0, i01 = 0, i10 = 0, i11 = 0;
+          if (fx0 >= T(-1) && fx0 <= T(W - 1) && fy0 >= T(-1) && fy0 <= T(H - 1)) {
+            const int64_t x0 = int64_t(fx0), y0 = int64_t(fy0), x1 = x0 + 1, y1 = y0 + 1;
+            const T ax = x - fx0, ay = y - fy0;
+            const bool l = x0 >= 0, r = x1 <= W - 1, t = y0 >= 0, d = y1 <= H - 1;
+            if (l && t) w00 = (T(1) - ax) * (T(1) - ay), i00 = y0 * W + x0;
+            if (r && t) w01 = ax * (T(1) - ay), i01 = y0 * W + x1;
+            if (l && d) w10 = (T(1) - ax) * ay, i10 = y1 * W + x0;
+            if (r && d) w11 = ax * ay, i11 = y1 * W + x1;
+          }
+          T err = 0;
+          for (int64_t c = 0; c < C; ++c) {
+            const T* sc = src + c * HW;
+            const T diff = w00 * sc[i00] + w01 * sc[i01] + w10 * sc[i10] + w11 * sc[i11] - tgt[c * HW + k];
+            err += diff < T(0) ? -diff : diff;
+            if (!need_grad) continue;
+            const T d = sign(diff) * m;
+            T* gsc = g_src + c * HW;
+            g_tgt[c * HW + k] -= d;
+            gsc[i00] += d * w00;
+            gsc[i01] += d * w01;
+            gsc[i10] += d * w10;
+            gsc[i11] += d * w11;
+          }
+          total += double(m * err);
+        }
+      }
+      sums[unit] = total;
+    }
+  });
+  double total = 0.0;
+  for (double v : sums) total += v;
+  at::Tensor loss = at::empty({}, coords.options());
+  loss.data_ptr<T>()[0] = T(total);
+  if (!need_grad) return {loss};
+  grads.insert(grads.begin(), loss);
+  return grads;
+}
+
+std::vector<at::Tensor> semantic_consistency(const std::vector<at::Tensor>& probs, const at::Tensor& coords,
+                                             const at::Tensor& weight, const at::Tensor& inv_count, double scale,
+                                             std::vector<int64_t> targets, std::vector<int64_t> sources,
+                                             bool need_grad) {
+  TORCH_CHECK(!probs.empty() && probs[0].dim() == 5, "probs: expected a list of (B, F, C, H, W)");
+  const int64_t S = int64_t(probs.size()), B = probs[0].size(0), F = probs[0].size(1), H = probs[0].size(3),
+                W = probs[0].size(4), Q = int64_t(targets.size());
+  for (const at::Tensor& p : probs) {
+    TORCH_CHECK(p.sizes() == probs[0].sizes(), "probs: expected every scale's shape ", probs[0].sizes(), ", got ",
+                p.sizes());
+    check_cpu({&p}, coords.scalar_type());
+  }
+  TORCH_CHECK(H >= 2 && W >= 2, "probs: expected H, W >= 2, got ", probs[0].sizes());
+  TORCH_CHECK(Q > 0 && int64_t(sources.size()) == Q, "target_frames and source_frames: expected one per pair");
+  for (int64_t q = 0; q < Q; ++q) {
+    TORCH_CHECK(targets[q] >= 0 && targets[q] < F && sources[q] >= 0 && sources[q] < F, "pair frames out of range");
+  }
+  TORCH_CHECK(coords.sizes() == at::IntArrayRef({B * Q, S, H, W, 2}), "coords: expected (B*Q, S, H, W, 2), got ",
+              coords.sizes());
+  TORCH_CHECK(weight.sizes() == at::IntArrayRef({B * Q, S, H, W}), "weight: expected (B*Q, S, H, W), got ",
+              weight.sizes());
+  TORCH_CHECK(inv_count.sizes() == at::IntArrayRef({B * Q, S}), "inv_count: expected (B*Q, S), got ",
+              inv_count.sizes());
+  check_cpu({&coords, &weight, &inv_count}, coords.scalar_type());
+  return AT_DISPATCH_FLOATING_TYPES(coords.scalar_type(), "semantic_consistency", [&] {
+    return semantic_impl<scalar_t>(probs, coords, weight, inv_count, scale, targets, sources, need_grad);
+  });
+}
+
+}  // namespace
+
+PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
+  m.def("photometric_ssim", &photometric_ssim,
+        "L_pho and L_SSIM of S warps per target and their gradients in warped and weight");
+  m.def("semantic_consistency", &semantic_consistency, "L_sc of every pair and scale and its gradient in probs");
+}
