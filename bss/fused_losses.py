@@ -9,6 +9,7 @@ one warning line says so), or when BSS_FUSED_LOSSES=0.
 """
 from __future__ import annotations
 
+import hashlib
 import os
 import warnings
 from pathlib import Path
@@ -25,13 +26,27 @@ _state: dict[str, object] = {}
 
 
 def _extension():
-    """The built module, or None (and one warning) if it cannot be built here; built once per process."""
+    """The built module, or None (and one warning) if it cannot be built here; built once per machine.
+
+    The build lives in torch's extension cache under a name made of the source's and the flags' digest, from a
+    copy of the source there: a project in another folder (a clone, `dvc exp run --temp`, the end-to-end test)
+    finds the same build instead of rebuilding it (torch rebuilds when a source's path changes).
+    """
     if "module" not in _state:
         try:
-            from torch.utils.cpp_extension import load
+            from torch.utils.cpp_extension import get_default_build_root, load
 
-            _state["module"] = load(name="bss_pixel_losses", sources=[str(SOURCE)], extra_cflags=_CFLAGS,
-                                    extra_ldflags=["-fopenmp"], verbose=False)
+            code = SOURCE.read_bytes()
+            name = f"bss_pixel_losses_{hashlib.sha256(code + ' '.join(_CFLAGS).encode()).hexdigest()[:16]}"
+            build = Path(get_default_build_root()) / name
+            build.mkdir(parents=True, exist_ok=True)
+            source = build / SOURCE.name
+            if not source.is_file() or source.read_bytes() != code:  # atomic: DDP ranks may load at once
+                partial = source.with_name(f"{source.name}.{os.getpid()}.partial")
+                partial.write_bytes(code)
+                os.replace(partial, source)
+            _state["module"] = load(name=name, sources=[str(source)], extra_cflags=_CFLAGS,
+                                    extra_ldflags=["-fopenmp"], build_directory=str(build), verbose=False)
         except Exception as error:  # no compiler, no ninja, a read-only cache: the torch path still trains
             _state["module"] = None
             warnings.warn(f"bss: the fused loss kernel {SOURCE.name} could not be built ({type(error).__name__}: "
