@@ -139,7 +139,7 @@ class TestProjection:
         got = transfer(depth, K, T)  # (2, 3, 4, 5, 2): the 3 maps at once
         want = torch.stack([project(backproject(depth[:, s:s + 1], torch.linalg.inv(K)), K, T) for s in range(3)], 1)
         torch.testing.assert_close(got, want)
-        g_got = torch.autograd.grad(got.square().sum(), (depth, vec))
+        g_got = torch.autograd.grad(got.square().sum(), (depth, vec), retain_graph=True)  # T is shared
         g_want = torch.autograd.grad(want.square().sum(), (depth, vec))
         for a, b in zip(g_got, g_want):
             torch.testing.assert_close(a, b)
