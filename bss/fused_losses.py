@@ -28,9 +28,10 @@ _state: dict[str, object] = {}
 def _extension():
     """The built module, or None (and one warning) if it cannot be built here; built once per machine.
 
-    The build lives in torch's extension cache under a name made of the source's and the flags' digest, from a
-    copy of the source there: a project in another folder (a clone, `dvc exp run --temp`, the end-to-end test)
-    finds the same build instead of rebuilding it (torch rebuilds when a source's path changes).
+    The build lives in torch's extension cache (TORCH_EXTENSIONS_DIR, else ~/.cache/torch_extensions) under a
+    name made of the source's and the flags' digest, from a copy of the source there: a project in another
+    folder (a clone, `dvc exp run --temp`, the end-to-end test) finds the same build instead of rebuilding it
+    (torch rebuilds when a source's path changes).
     """
     if "module" not in _state:
         try:
@@ -38,7 +39,7 @@ def _extension():
 
             code = SOURCE.read_bytes()
             name = f"bss_pixel_losses_{hashlib.sha256(code + ' '.join(_CFLAGS).encode()).hexdigest()[:16]}"
-            build = Path(get_default_build_root()) / name
+            build = Path(os.environ.get("TORCH_EXTENSIONS_DIR") or get_default_build_root()) / name  # as torch
             build.mkdir(parents=True, exist_ok=True)
             source = build / SOURCE.name
             if not source.is_file() or source.read_bytes() != code:  # atomic: DDP ranks may load at once

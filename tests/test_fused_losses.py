@@ -19,7 +19,8 @@ def pixel_inputs(pairs=3, channels=3, maps=2, h=6, w=9, seed=0, dtype=torch.floa
     g = torch.Generator().manual_seed(seed)
     target = torch.rand(pairs, channels, h, w, generator=g, dtype=dtype)
     warped = (target.unsqueeze(2) + 0.3 * torch.randn(pairs, channels, maps, h, w, generator=g, dtype=dtype))
-    weight = torch.rand(pairs, maps, h, w, generator=g, dtype=dtype) * (torch.rand(pairs, maps, h, w, generator=g) > 0.2)
+    keep = torch.rand(pairs, maps, h, w, generator=g) > 0.2
+    weight = torch.rand(pairs, maps, h, w, generator=g, dtype=dtype) * keep
     inv_count = 1.0 / (1.0 + torch.rand(pairs, maps, generator=g, dtype=dtype) * h * w)
     return warped.requires_grad_(), target, weight.requires_grad_(), inv_count
 
