@@ -29,16 +29,19 @@ def _extension():
     """The built module, or None (and one warning) if it cannot be built here; built once per machine.
 
     The build lives in torch's extension cache (TORCH_EXTENSIONS_DIR, else ~/.cache/torch_extensions) under a
-    name made of the source's and the flags' digest, from a copy of the source there: a project in another
-    folder (a clone, `dvc exp run --temp`, the end-to-end test) finds the same build instead of rebuilding it
-    (torch rebuilds when a source's path changes).
+    name made of the digest of the source, the flags and the torch it compiles against, from a copy of the
+    source there: a project in another folder (a clone, `dvc exp run --temp`, the end-to-end test) finds the
+    same build instead of rebuilding it (torch rebuilds when a source's path or its own include paths change,
+    so alternating between two folders or two virtual environments rebuilt it every time).
     """
     if "module" not in _state:
         try:
             from torch.utils.cpp_extension import get_default_build_root, load
 
             code = SOURCE.read_bytes()
-            name = f"bss_pixel_losses_{hashlib.sha256(code + ' '.join(_CFLAGS).encode()).hexdigest()[:16]}"
+            # the torch it compiles against is part of the build: each virtual environment keeps its own
+            key = code + " ".join([*_CFLAGS, torch.__version__, str(Path(torch.__file__).parent)]).encode()
+            name = f"bss_pixel_losses_{hashlib.sha256(key).hexdigest()[:16]}"
             build = Path(os.environ.get("TORCH_EXTENSIONS_DIR") or get_default_build_root()) / name  # as torch
             build.mkdir(parents=True, exist_ok=True)
             source = build / SOURCE.name
