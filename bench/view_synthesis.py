@@ -37,12 +37,12 @@ def _step(fn, batch: SnippetTerms) -> None:
     sum(terms.values()).backward(retain_graph=True)
 
 
-def _with_kernels(on: bool):
+def _with_kernels(on: bool, batch: SnippetTerms):
+    """One step of the fused path, with its C++ kernels or in torch ops (bss.fused_losses' switch)."""
     def step():
         os.environ[ENV_SWITCH] = "1" if on else "0"
         _step(view_synthesis_terms, batch)
 
-    batch = make_batch()
     return step
 
 
@@ -50,7 +50,7 @@ def run() -> dict:
     set_cpu_allocator()  # as the training loop does on CPU
     batch = make_batch()
     kernels = pixel_loss_path("cpu")
-    seconds = interleaved_seconds({"fast": _with_kernels(True), "torch_path": _with_kernels(False),
+    seconds = interleaved_seconds({"fast": _with_kernels(True, batch), "torch_path": _with_kernels(False, batch),
                                    "reference": lambda: _step(reference_view_synthesis, batch)})
     return {"fast_seconds": seconds["fast"], "torch_path_seconds": seconds["torch_path"],
             "reference_seconds": seconds["reference"], "fast_path": kernels,

@@ -94,7 +94,7 @@ def _box3(x: torch.Tensor) -> torch.Tensor:
 class _TargetStats:
     """What SSIM needs of the target x alone: 2 mu_x, mu_x^2 + c1 and sigma_x^2 + c2, each (N, C, H, W).
 
-    Computed once per frame and reused by every pair that has the frame as its target.
+    Computed once per target and reused by all S warps of it (:func:`_photometric_ssim_torch`).
     """
 
     two_mu: torch.Tensor
