@@ -15,23 +15,24 @@ datasets:          # cs, k, sn, sun; experiments name them
   # splits: number of items per split (labeled frames, 3-frame snippets, test frames, odometry frames;
   #   probe: 3-frame snippets WITH depth and labels for the semantic-consistency diagnostic, never trained on).
   # options: source-specific settings, checked by the source (profiles/paper.yaml shows the real adapters').
-  #   synthetic: snippet_skip (cs, k: 10 Hz video frames between snippet frames, default 1, i.e. 0.5-1 m),
+  #   synthetic: snippet_skip (cs, k: video frames between snippet frames, default 1; k is 10 Hz, cs 17 Hz),
   #   frame_skip (sn, sun: 30 fps frames between snippet frames, default 10); both apply to snippets and probe.
-  cs:              # Cityscapes stand-in: city streets, 11 classes, busy with cars and pedestrians
+  cs:              # Cityscapes stand-in: city streets along KITTI's urban drives at 17 Hz, 11 classes, busy
     source: synthetic
     root: null
     height: 64
     width: 128
     seed: 11
     splits: {train: 320, snippets: 320, test: 64, probe: 32}
-    options: {}
-  k:               # KITTI stand-in: rural roads, same 11 classes, another look (Cityscapes -> KITTI gap)
+    options: {snippet_skip: 2}  # every other 17 Hz frame, as vid2depth's Cityscapes snippets (~0.9 m apart)
+  k:               # KITTI stand-in: rural roads along KITTI's drives 00-10 at 10 Hz, same 11 classes, another look
     source: synthetic
     root: null
     height: 64
     width: 192
     seed: 12
-    splits: {snippets: 320, test: 64, odom_09: 96, odom_10: 96, probe: 32}
+    # odom_09, odom_10: every frame of KITTI's sequences 09 and 10, as Table IV (the paper) evaluates them
+    splits: {snippets: 320, test: 64, odom_09: 1591, odom_10: 1201, probe: 32}
     options: {}
   sn:              # ScanNet stand-in: indoor rooms, 20 classes, hand-held camera
     source: synthetic

@@ -35,19 +35,35 @@ def warp_error(img0, d0, img1, d1, K, T0, T1):
     valid = (d1 > 0) & (z > 0.1) & (mu > 0) & (mu < W - 1) & (mv > 0) & (mv < H - 1) & (np.abs(seen - z) < 0.03 * z)
     err = np.abs(warped - img1).mean(-1)[valid]
     base = np.abs(img0.astype(np.float32) - img1).mean(-1)[valid]
-    assert valid.mean() > 0.5
+    assert valid.mean() > 0.4  # sky (no depth) is invalid: about half of an outdoor view
     return err.mean(), np.median(err), base.mean()
 
 
+def _turn_and_straight(w: OutdoorWorld) -> tuple[int, int]:
+    """Frames of a drive where the heading changes most and least to the next frame (while moving)."""
+    turn = np.abs(np.diff(w.track.heading))
+    moving = np.diff(w.distance) > 0.5 * 10 / w.style["fps"]
+    return int(np.argmax(np.where(moving, turn, -1))), int(np.argmin(np.where(moving, turn, np.inf)))
+
+
 @pytest.mark.parametrize("world", ["cs", "k"])
-def test_outdoor_static_views_are_photometrically_consistent(world):
-    w = OutdoorWorld(world, 3)
+def test_outdoor_static_views_are_photometrically_consistent_on_turns_and_straights(world):
+    """With the true depth and poses, a frame 0.1 s later in the real drive warps onto this one as well at its
+    sharpest turn (up to 3.4 degrees a frame at 10 Hz) as on a straight stretch."""
+    w = OutdoorWorld(world, 3, "09")
     K = intrinsics(H, W, w.style["hfov"])
-    scene = w.scene(300.0, 0.0)  # one time instant: everything is static
-    T0, T1 = w.camera(300.0, 1.75), w.camera(300.8, 1.75, 0.01, 0.0, 0.02)
-    (i0, d0, _), (i1, d1, _) = render(scene, w.env, K, T0, H, W), render(scene, w.env, K, T1, H, W)
-    mean, median, base = warp_error(i0, d0, i1, d1, K, T0, T1)
-    assert mean < 4.5 and median < 1.5 and mean < 0.3 * base, (mean, median, base)
+    later = round(w.style["fps"] / 10)
+    errors = []
+    for frame in _turn_and_straight(w):
+        along, span = w.distance[frame], w.distance[frame + later] - w.distance[frame]
+        scene, env = w.scene(along, 0.0, span), w.environment(along, span)  # one instant: everything static
+        T0, T1 = w.camera(frame), w.camera(frame + later)
+        (i0, d0, _), (i1, d1, _) = render(scene, env, K, T0, H, W), render(scene, env, K, T1, H, W)
+        mean, median, base = warp_error(i0, d0, i1, d1, K, T0, T1)
+        # base: the identity warp's error; 0.1 s straight ahead changes little near the centre of the view
+        assert mean < 4.5 and median < 1.5 and mean < 0.4 * base, (frame, mean, median, base)
+        errors.append(mean)
+    assert errors[0] < 1.2 * errors[1], errors  # the turn reconstructs as well as the straight
 
 
 @pytest.mark.parametrize("world", ["sn", "sun"])
@@ -63,10 +79,11 @@ def test_indoor_views_are_photometrically_consistent(world):
 
 
 def test_moving_objects_move_and_nothing_else():
-    w = OutdoorWorld("cs", 4)
+    w = OutdoorWorld("cs", 4, "00")
     K = intrinsics(H, W, w.style["hfov"])
-    T = w.camera(500.0, 1.75)
-    (i0, _, l0), (i1, _, l1) = (render(w.scene(500.0, t), w.env, K, T, H, W) for t in (0.0, 0.3))
+    T, along = w.camera(900), w.distance[900]
+    env = w.environment(along)
+    (i0, _, l0), (i1, _, l1) = (render(w.scene(along, t), env, K, T, H, W) for t in (0.0, 0.3))
     changed = np.abs(i0.astype(int) - i1.astype(int)).max(-1) > 0
     names = CLASSES["cs"]
     movers = [names.index(n) for n in ("car", "pedestrian", "cyclist")]
@@ -95,18 +112,36 @@ def test_labels_depth_and_intrinsics(world):
         np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-5)
 
 
-def test_snippets_have_baseline_and_sequences_are_continuous():
+def test_snippets_move_and_sequences_are_the_real_drives():
+    """Training snippets come from KITTI's drives 00-08 while moving (>= MIN_SPEED); odometry frames are every
+    frame of 09 in order, at its real planar positions (x, z of the pose file) and the camera height."""
+    from bss.data import trajectories
     k = WorldSpec("k", 2, H, W)
     s = render_item(k, ("snippets", "snippets", 5))
     assert s.images.shape == (3, H, W, 3) and s.labels is None and s.depth is None
     steps = np.linalg.norm(np.diff(s.poses[:, :3, 3], axis=0), axis=1)
-    assert ((steps > 0.45) & (steps < 1.1)).all(), steps
-    seq = [render_item(k, ("odom_09", "sequence", i)).poses[0] for i in range(4)]
-    gaps = [np.linalg.norm(b[:3, 3] - a[:3, 3]) for a, b in zip(seq, seq[1:])]
-    assert all(0.5 < g < 1.2 for g in gaps), gaps
+    assert steps.sum() >= 2 * synthetic.MIN_SPEED / 10 and (steps < 3.0).all(), steps
+    real = trajectories.read_poses(trajectories.POSES_DIR / "09.txt")
+    for i in (0, 1, 700):
+        pose = render_item(k, ("odom_09", "sequence", i)).poses[0]
+        np.testing.assert_allclose(pose[:3, 3], [real[i, 0, 3], real[i, 2, 3], 1.65], atol=1e-4)
+        np.testing.assert_allclose(pose[:2, 2] / np.linalg.norm(pose[:2, 2]),  # heading: the optical axis on the ground
+                                   real[i, [0, 2], 2] / np.linalg.norm(real[i, [0, 2], 2]), atol=1e-5)
+    with pytest.raises(IndexError, match="drive 09 has 1591 frames"):
+        render_item(k, ("odom_09", "sequence", 1591))
     sn = render_item(WorldSpec("sn", 2, H, W, frame_skip=10), ("snippets", "snippets", 1))
     steps = np.linalg.norm(np.diff(sn.poses[:, :3, 3], axis=0), axis=1)
     assert ((steps > 0.05) & (steps < 0.3)).all(), steps
+
+
+def test_splits_drive_where_no_test_place_is_a_training_place():
+    for world, drives in synthetic.DRIVES.items():
+        trained = set(drives.get("train", ())) | set(drives["snippets"])
+        tested = set(drives["test"]) | set(drives["probe"]) | set(drives["odom_09"]) | set(drives["odom_10"])
+        assert not trained & tested, world
+    assert synthetic.DRIVES["k"]["odom_09"] == ("09",) and synthetic.DRIVES["k"]["odom_10"] == ("10",)
+    assert synthetic.drive_frames("k", "odom_09") == 1591 and synthetic.drive_frames("k", "odom_10") == 1201
+    assert synthetic.drive_frames("cs", "odom_10") == 2041  # 1201 frames at 10 Hz -> 120 s at 17 Hz
 
 
 def test_deterministic_and_split_dependent():
@@ -236,8 +271,8 @@ def test_pulse_is_box_filtered_coverage():
 
 def test_probe_snippets_are_the_snippets_with_depth_and_labels():
     """kind labelled_snippets (the probe split): 3 views drawn as snippets' are, each with its depth and labels.
-    Its first view is the same reference rendered as a frame (outdoors up to the few far objects that the
-    snippet's longer visible range adds, bss.data.synthetic.outdoor OutdoorWorld.scene)."""
+    Indoors its first view is the same reference rendered as a frame (outdoors a frame may come from a
+    standstill, which snippets leave out)."""
     for world in ("k", "sn"):
         spec = WorldSpec(world, 2, H, W)
         probe = render_item(spec, ("probe", "labelled_snippets", 1))
@@ -246,26 +281,36 @@ def test_probe_snippets_are_the_snippets_with_depth_and_labels():
         np.testing.assert_array_equal(probe.images, video.images)
         np.testing.assert_array_equal(probe.poses, video.poses)
         assert probe.depth.shape == (3, H, W) and probe.labels.shape == (3, H, W)
-        first = render_item(spec, ("probe", "frames", 1))
-        np.testing.assert_array_equal(probe.poses[:1], first.poses)
-        same = (probe.labels[0] == first.labels[0]) & (probe.depth[0] == first.depth[0])
-        assert same.all() if world == "sn" else same.mean() > 0.99, same.mean()
+        if world == "sn":
+            first = render_item(spec, ("probe", "frames", 1))
+            np.testing.assert_array_equal(probe.poses[:1], first.poses)
+            assert ((probe.labels[0] == first.labels[0]) & (probe.depth[0] == first.depth[0])).all()
     with pytest.raises(ValueError, match="unknown kind 'clips'"):
         render_item(WorldSpec("k", 2, H, W), ("probe", "clips", 0))
 
 
-def test_snippet_skip_spaces_outdoor_snippet_frames_in_metres_and_seconds():
-    """snippet_skip n: the same drive and first camera, frames n video frames (n x the metres, n / 10 s) apart."""
-    ref = ("snippets", "snippets", 5)
-    one, three = (render_item(WorldSpec("k", 2, H, W, snippet_skip=n), ref) for n in (1, 3))
-    np.testing.assert_array_equal(one.poses[0], three.poses[0])
-    assert (one.images[0] == three.images[0]).all(-1).mean() > 0.99  # but for far objects the range adds
-    steps = [np.linalg.norm(np.diff(s.poses[:, :3, 3], axis=0), axis=1) for s in (one, three)]
-    np.testing.assert_allclose(steps[1], 3 * steps[0], rtol=5e-3)  # chords of a curving road
-    assert not np.array_equal(one.images[1], three.images[1])
+def test_snippet_skip_spaces_outdoor_snippet_frames_in_video_frames():
+    """snippet_skip n: snippet frames are n video frames of the same real drive apart (k: 10 Hz, cs: 17 Hz)."""
+    for world, fps in (("k", 10.0), ("cs", 17.0)):
+        for n in (1, 3):
+            s = render_item(WorldSpec(world, 2, H, W, snippet_skip=n), ("snippets", "snippets", 5))
+            drive = next(d for d in synthetic.DRIVES[world]["snippets"]
+                         if _frame_of(synthetic._outdoor(world, 0, d), s.poses[0]) is not None)
+            w = synthetic._outdoor(world, 0, drive)
+            assert w.style["fps"] == fps
+            first = _frame_of(w, s.poses[0])
+            for k in range(3):
+                np.testing.assert_allclose(s.poses[k], w.camera(first + k * n), atol=1e-5)
     # its repr (part of prepared shards' keys) names it only away from the default: old keys stay the same
     assert repr(WorldSpec("k", 2, H, W)) == "WorldSpec(world='k', seed=2, height=64, width=128, frame_skip=10)"
     assert repr(WorldSpec("k", 2, H, W, snippet_skip=3)).endswith("frame_skip=10, snippet_skip=3)")
+
+
+def _frame_of(w: OutdoorWorld, pose: np.ndarray):
+    """The frame of drive w whose camera is `pose`, or None."""
+    gaps = np.abs(w.track.xy - pose[:2, 3]).max(1)
+    frame = int(np.argmin(gaps))
+    return frame if gaps[frame] < 1e-4 and np.allclose(w.camera(frame), pose, atol=1e-5) else None
 
 
 def _source(world: str, splits: dict, options: dict):

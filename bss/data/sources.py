@@ -21,7 +21,7 @@ SPLIT_KINDS = {"train": "frames", "snippets": "snippets", "test": "frames", "odo
 _RENDER_KINDS = {"probe": "labelled_snippets"}
 _SYNTHETIC_OPTIONS = {"world", "frame_skip", "snippet_skip"}
 # The spacing of snippet frames, in video frames: (option, default, frame rate) by whether the world is outdoor.
-_SKIPS = {False: ("frame_skip", 10, "30 fps"), True: ("snippet_skip", 1, "10 Hz")}
+_SKIPS = {False: ("frame_skip", 10, "30 fps"), True: ("snippet_skip", 1, "10 Hz (k) or 17 Hz (cs)")}
 
 
 def synthetic_source(ds: str, cfg) -> tuple[tuple[str, ...], dict[str, SplitSource]]:
@@ -60,6 +60,9 @@ def synthetic_source(ds: str, cfg) -> tuple[tuple[str, ...], dict[str, SplitSour
         if not isinstance(count, int) or isinstance(count, bool) or count <= 0:
             raise ConfigError(f"{key}.splits.{split}: expected a positive number of items, got {count!r}")
         kind = SPLIT_KINDS[split]
+        if kind == "sequence" and count > synthetic.drive_frames(world, split):
+            raise ConfigError(f"{key}.splits.{split}: {count} frames asked for; the real drive it follows "
+                              f"has {synthetic.drive_frames(world, split)} (bss.data.synthetic.DRIVES)")
         rendered = _RENDER_KINDS.get(split, kind)
         splits[split] = SplitSource(kind, [(split, rendered, i) for i in range(count)], load)
     return CLASSES[world], splits

@@ -47,8 +47,17 @@ __all__ = ["WORLDS", "OUTDOOR", "WorldSpec", "render_item", "render", "intrinsic
 
 WORLDS = ("cs", "k", "sn", "sun")
 OUTDOOR = ("cs", "k")
-FPS_OUTDOOR = 10.0  # KITTI / Cityscapes frame rate
-FPS_INDOOR = 30.0  # ScanNet's
+FPS_INDOOR = 30.0  # ScanNet's (outdoors, each world's style holds its rate: k 10 Hz as KITTI, cs 17 Hz as Cityscapes)
+# The KITTI odometry drives (bss.data.trajectories) each outdoor split's items come from. No test place is a
+# training place: k trains on 00-08 and is tested on 09 and 10 (Table IV on every frame of them, as the
+# paper); cs (the urban drives) trains on 00, 05, 08 and is tested on 06 and 07.
+DRIVES = {
+    "k": {"snippets": ("00", "01", "02", "03", "04", "05", "06", "07", "08"), "test": ("09", "10"),
+          "probe": ("09", "10"), "odom_09": ("09",), "odom_10": ("10",)},
+    "cs": {"train": ("00", "05", "08"), "snippets": ("00", "05", "08"), "test": ("06", "07"),
+           "probe": ("06", "07"), "odom_09": ("09",), "odom_10": ("10",)},
+}
+MIN_SPEED = 1.0  # m/s over a snippet: slower snippets are left out, as SfMLearner leaves out static frames
 RENDER_KINDS = ("frames", "snippets", "labelled_snippets", "sequence")  # what render_item draws (its docstring)
 _SNIPPETS = ("snippets", "labelled_snippets")  # 3 views
 _LABELLED = ("frames", "labelled_snippets")  # with depth and labels
@@ -65,8 +74,8 @@ class WorldSpec:
     height: int
     width: int
     frame_skip: int = 10  # indoor snippets: frames between snippet frames at 30 fps
-    # outdoor snippets: 10 Hz video frames between snippet frames (kitti_raw's and cityscapes' snippet_skip),
-    # so n times the metres and the seconds between them
+    # outdoor snippets: video frames (k 10 Hz, cs 17 Hz) between snippet frames (kitti_raw's and cityscapes'
+    # snippet_skip), so n times the metres and the seconds between them
     snippet_skip: int = 1
 
     def __repr__(self) -> str:
@@ -84,9 +93,34 @@ def _split_seed(seed: int, split: str) -> int:
     return (int(seed) * 1000003 + zlib.crc32(split.encode())) & 0x7FFFFFFF
 
 
-@functools.lru_cache(maxsize=8)
-def _outdoor(world: str, seed: int) -> OutdoorWorld:
-    return OutdoorWorld(world, seed)
+@functools.lru_cache(maxsize=32)
+def _outdoor(world: str, seed: int, drive: str) -> OutdoorWorld:
+    return OutdoorWorld(world, seed, drive)
+
+
+def drive_frames(world: str, split: str) -> int:
+    """Frames of the drive an odometry split renders at the world's frame rate (its largest size)."""
+    (drive,) = DRIVES[world][split]
+    return len(_outdoor(world, 0, drive).track)
+
+
+def _snippet_start(spec: WorldSpec, split: str, sseed: int, rng: np.random.Generator, frames: int):
+    """(world, first frame) of a random `frames`-frame stretch, snippet_skip apart, of the split's drives,
+    uniform over the stretches that move at MIN_SPEED or faster (any frame, for one frame)."""
+    span = (frames - 1) * spec.snippet_skip
+    worlds, starts = [], []
+    for drive in DRIVES[spec.world][split]:
+        world = _outdoor(spec.world, _split_seed(sseed, drive), drive)
+        moved = world.distance[span:] - world.distance[:len(world.distance) - span]
+        worlds.append(world)
+        starts.append(np.nonzero(moved >= MIN_SPEED * span / world.style["fps"])[0] if span else
+                      np.arange(len(world.distance)))
+    pick = int(rng.integers(sum(len(s) for s in starts)))
+    for world, ok in zip(worlds, starts):
+        if pick < len(ok):
+            return world, int(ok[pick])
+        pick -= len(ok)
+    raise AssertionError("unreachable: pick < the number of starts")
 
 
 @functools.lru_cache(maxsize=64)
@@ -110,27 +144,24 @@ def render_item(spec: WorldSpec, ref: tuple):
     rng = np.random.default_rng([sseed, int(index)])
     H, W = spec.height, spec.width
     if spec.world in OUTDOOR:
-        world = _outdoor(spec.world, sseed)
-        K = intrinsics(H, W, world.style["hfov"])
-        lane = world.style["lane"]
-        if kind == "sequence":  # one drive per split: frame index at 10 Hz, ~9 m/s with gentle speed changes
-            along = 60.0 + 0.9 * index + 4.0 * fpmath.sin(index / 40.0)
-            lat = lane + 0.3 * fpmath.sin(index / 25.0)
-            views, span = [(along, lat, 0.0, 0.0, 0.0, index / FPS_OUTDOOR)], 0.0
+        if kind == "sequence":  # every frame of one real drive, in order
+            (drive,) = DRIVES[spec.world][split]
+            world = _outdoor(spec.world, _split_seed(sseed, drive), drive)
+            if index >= len(world.track):
+                raise IndexError(f"item {ref!r}: drive {drive} has {len(world.track)} frames")
+            frames, t0 = [int(index)], index / world.style["fps"]
         else:
-            along0 = rng.uniform(50.0, 3000.0)
-            lat0 = lane + rng.uniform(-0.3, 0.3)
-            pitch, roll, dyaw = rng.normal(0, 0.01), rng.normal(0, 0.005), rng.normal(0, 0.03)
-            # metres per video frame: the baseline the photometric loss needs; snippet frames are snippet_skip apart
-            step = rng.uniform(0.5, 1.0) * spec.snippet_skip
             n = 3 if kind in _SNIPPETS else 1
-            views = [(along0 + k * step, lat0, pitch + rng.normal(0, 0.003), roll, dyaw + rng.normal(0, 0.004),
-                      k * spec.snippet_skip / FPS_OUTDOOR) for k in range(n)]
-            span = (n - 1) * step
+            world, first = _snippet_start(spec, split, sseed, rng, n)
+            frames, t0 = [first + k * spec.snippet_skip for k in range(n)], 0.0
+        K = intrinsics(H, W, world.style["hfov"])
+        along, span = world.distance[frames[0]], world.distance[frames[-1]] - world.distance[frames[0]]
+        env = world.environment(along, span)
         out = []
-        for along, lat, pitch, roll, dyaw, t in views:
-            pose = world.camera(along, lat, pitch, roll, dyaw)
-            out.append((pose, *render(world.scene(views[0][0], t, span), world.env, K, pose, H, W)))
+        for f in frames:
+            pose = world.camera(f)
+            scene = world.scene(along, t0 + (f - frames[0]) / world.style["fps"], span)
+            out.append((pose, *render(scene, env, K, pose, H, W)))
     else:
         per_room = 2  # views (or snippets) per furnished room
         room = _room(spec.world, _split_seed(sseed, f"room{index // per_room}"))

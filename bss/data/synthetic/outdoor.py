@@ -1,51 +1,123 @@
-"""The outdoor worlds `cs` (city street) and `k` (rural road): an endless road with its surroundings.
+"""The outdoor worlds `cs` (city street) and `k` (rural road): a road along a real drive, with its surroundings.
 
-Objects are generated per 12 m cell of road from (seed, cell index), so any stretch can be rendered without
-building the ones before it; cars, pedestrians and cyclists move along the road at constant speed.
+The road follows one of KITTI's odometry trajectories (bss.data.trajectories): its centre line is the drive's
+smoothed path, `lane` metres left of it, and the camera rides the drive itself (its own lateral offset,
+heading, speed and stops). Objects are generated per 12 m cell of the drive's distance from (seed, cell
+index), so any stretch can be rendered without building the ones before it; cars, pedestrians and cyclists
+move along the road at constant speed. Ground points take their road coordinates from the nearest part of
+the stretch a scene shows, so turns and junctions render right, and nothing is placed where a sharp turn
+folds the roadside back onto the road.
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from bss.data import trajectories
 from bss.data.synthetic import fpmath
 from bss.data.classes import CLASSES, VOID
 from bss.data.synthetic.materials import FACADE, GLASS, LEAVES, NOISE, ROAD, STRIPES, TILES, TWO_TONE
 from bss.data.synthetic.scene import CLOTHES, SKIN, Environment, Light, Primitives, class_id, look_pose
 
 
-@dataclass(frozen=True)
+STEP = 1.0  # metres of the driving line's parameter between the road's polyline vertices
+EXTEND = 250.0  # metres of straight road added before the drive's start and after its end
+SMOOTH_HALF = 3  # the driving line: 3 box filters of 2 * 3 + 1 vertices (sd ~3.5 m) over the drive's path
+WINDOW = (-40.0, 140.0)
+COARSE = 6  # road_coords' first pass looks at every 6th vertex  # metres of the line, from the scene's first camera, that ground points are matched to
+
+
+@dataclass(frozen=True, eq=False)
 class RoadLayout:
-    """A road along +y whose centre line is x = amp * sin(2 pi y / wavelength + phase)."""
+    """A road along a real drive: its driving line (the lane the camera car drives, `lane` metres right of
+    the centre line) is a polyline with a vertex every STEP metres of the drive's own distance ("along").
 
-    amp: float
-    wavelength: float
-    phase: float
-    regions: tuple  # ((lat_lo, lat_hi, prim id), ...) signed lateral offsets, first match wins
+    line (n, 2): vertex k is at along = start + k STEP; tangent (n, 2): unit directions at the vertices.
+    window: (lo, hi) metres of along that `road_coords` matches ground points to: the stretch one scene
+    shows, so that a road that passes the same place again later (a loop) does not claim its ground.
+    """
+
+    line: np.ndarray
+    tangent: np.ndarray
+    start: float
+    lane: float
+    regions: tuple  # ((lat_lo, lat_hi, prim id), ...) signed offsets from the centre line, first match wins
     outside: int  # prim id beyond every region
-    markings: tuple  # ((lateral offset, dashed), ...)
+    markings: tuple  # ((offset from the centre line, dashed), ...)
+    window: tuple = (-np.inf, np.inf)
 
-    def centre(self, y):
-        return self.amp * fpmath.sin(2 * np.pi * y / self.wavelength + self.phase)
+    @classmethod
+    def along_drive(cls, xy: np.ndarray, distance: np.ndarray, lane: float, regions, outside, markings):
+        """The road of a drive (xy (N, 2) at `distance` (N,) metres driven): its path resampled every STEP m
+        of distance (stops collapse), smoothed, and extended straight by EXTEND metres at both ends."""
+        along = np.arange(-EXTEND, distance[-1] + EXTEND + STEP, STEP)
+        inside = np.clip(along, 0.0, distance[-1])
+        keep = np.concatenate([[True], np.diff(distance) > 0])  # a standing car repeats its distance
+        line = np.stack([_lerp(distance[keep], xy[keep, i], inside) for i in range(2)], 1)
+        line = trajectories.moving_average(line, SMOOTH_HALF)
+        for end, sign in ((along < 0, -1), (along > distance[-1], 1)):  # straight on beyond the drive
+            edge = np.nonzero(~end)[0][0 if sign < 0 else -1]
+            inner = line[edge - sign * 5]
+            direction = (line[edge] - inner) / _length(line[edge] - inner)
+            line[end] = line[edge] + np.abs(along[end] - along[edge])[:, None] * direction
+        chord = np.concatenate([line[1:2] - line[:1], line[2:] - line[:-2], line[-1:] - line[-2:-1]])
+        tangent = chord / _length(chord)[:, None]
+        return cls(line, tangent, float(along[0]), float(lane), regions, outside, markings)
 
-    def heading(self, y):
+    def windowed(self, lo: float, hi: float) -> RoadLayout:
+        """This road, with ground points matched to the line between along = lo and hi only."""
+        return dataclasses.replace(self, window=(float(lo), float(hi)))
+
+    def _frame(self, along):
+        """Point on the driving line and unit tangent at `along` (scalars or arrays), interpolated."""
+        u = np.clip((np.asarray(along, np.float64) - self.start) / STEP, 0, len(self.line) - 1.000001)
+        k = np.floor(u).astype(np.int64)
+        f = (u - k)[..., None]
+        point = self.line[k] + (self.line[k + 1] - self.line[k]) * f
+        tangent = self.tangent[k] + (self.tangent[k + 1] - self.tangent[k]) * f
+        return point, tangent / _length(tangent)[..., None]
+
+    def heading(self, along):
         """Angle of the road direction from +y towards +x."""
-        slope = self.amp * 2 * np.pi / self.wavelength * fpmath.cos(2 * np.pi * y / self.wavelength + self.phase)
-        return fpmath.arctan(slope)
+        _, tangent = self._frame(along)
+        return fpmath.arctan2(tangent[..., 0], tangent[..., 1])
 
     def place(self, along, lat):
         """World (x, y) and box yaw of a point `lat` metres right of the centre line at `along`."""
-        psi = self.heading(along)
-        sin, cos = fpmath.sincos(psi)
-        return self.centre(along) + lat * cos, along - lat * sin, -psi
+        point, (tx, ty) = self._frame(along)
+        offset = lat - self.lane  # right of the driving line; right of the direction (tx, ty) is (ty, -tx)
+        return float(point[0] + offset * ty), float(point[1] - offset * tx), -float(fpmath.arctan2(tx, ty))
 
     def road_coords(self, p):
-        """(along, signed lateral offset) of world points (n, 2 or 3); exact enough for gentle curves."""
-        along = p[:, 1]
-        return along, (p[:, 0] - self.centre(along)) * fpmath.cos(self.heading(along))
+        """(along, signed offset right of the centre line) of world points (n, 2 or 3): from the nearest
+        vertex of the line inside the window, projected onto the segment on its nearer side."""
+        lo = int(np.clip(np.floor((self.window[0] - self.start) / STEP), 0, len(self.line) - 2))
+        hi = int(np.clip(np.ceil((self.window[1] - self.start) / STEP), lo + 1, len(self.line) - 1))
+        line = self.line[lo:hi + 1]
+        p = np.asarray(p, np.float64)[:, :2]
+        nearest = _nearest(p, line[::COARSE]) * COARSE  # every COARSE-th vertex first, then the ones around it
+        around = np.clip(nearest[:, None] + np.arange(-COARSE, COARSE + 1), 0, len(line) - 1)
+        nearest = np.take_along_axis(around, _nearest(p, line[around], per_point=True)[:, None], 1)[:, 0]
+        best_d2, best_along, best_lat = np.full(len(p), np.inf), np.zeros(len(p)), np.zeros(len(p))
+        for first in (np.maximum(nearest - 1, 0), np.minimum(nearest, len(line) - 2)):  # the two segments
+            a, b = line[first], line[first + 1]
+            seg = b - a
+            length2 = seg[:, 0] * seg[:, 0] + seg[:, 1] * seg[:, 1]
+            rel = p - a
+            f = np.clip((rel[:, 0] * seg[:, 0] + rel[:, 1] * seg[:, 1]) / length2, 0.0, 1.0)
+            ex, ey = rel[:, 0] - f * seg[:, 0], rel[:, 1] - f * seg[:, 1]
+            d2 = ex * ex + ey * ey
+            length = np.sqrt(length2)
+            lat = (rel[:, 0] * seg[:, 1] - rel[:, 1] * seg[:, 0]) / length  # right of the segment's direction
+            better = d2 < best_d2
+            best_d2 = np.where(better, d2, best_d2)
+            best_along = np.where(better, self.start + (lo + first + f) * STEP, best_along)
+            best_lat = np.where(better, lat, best_lat)
+        return best_along, best_lat + self.lane
 
     def region_ids(self, p):
         _, lat = self.road_coords(p)
@@ -55,11 +127,31 @@ class RoadLayout:
         return ids
 
 
+def _nearest(p: np.ndarray, vertices: np.ndarray, per_point: bool = False) -> np.ndarray:
+    """Index of the vertex nearest to each point p (n, 2), among vertices (m, 2) or, per_point, (n, m, 2)."""
+    v = vertices if per_point else vertices[None]
+    dx, dy = p[:, None, 0] - v[..., 0], p[:, None, 1] - v[..., 1]
+    return np.argmin(dx * dx + dy * dy, axis=1)
+
+
+def _length(v: np.ndarray) -> np.ndarray:
+    """|v| over the last axis of length 2 (sqrt is IEEE-exact, so the same bits on every CPU)."""
+    v = np.asarray(v, np.float64)
+    return np.sqrt(v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1])
+
+
+def _lerp(x: np.ndarray, y: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """y(x) linearly interpolated at `at` (x increasing): written out, as every step here is plain IEEE."""
+    i = np.clip(np.searchsorted(x, at, side="right") - 1, 0, len(x) - 2)
+    return y[i] + (y[i + 1] - y[i]) * ((at - x[i]) / (x[i + 1] - x[i]))
+
+
 CELL = 12.0  # metres of road per procedurally generated cell
+FOLD_TOLERANCE = 3.0  # metres along by which an object's nearest road may miss the stretch it was laid beside
 
 _OUTDOOR_STYLE = {
     # cs: dense city blocks, wide 4-lane street, busy with parked and moving cars, pedestrians, cyclists
-    "cs": dict(road_half=7.5, sidewalk=4.5, amp=(0.0, 6.0), wavelength=(500.0, 900.0), cam_height=1.6,
+    "cs": dict(road_half=7.5, sidewalk=4.5, fps=17.0, cam_height=1.6,
                hfov=75.0, lane=1.75, building_p=0.95, building_h=(9, 26), building_lat=12.0,
                building_cols=((0.75, 0.68, 0.55), (0.6, 0.6, 0.62), (0.7, 0.45, 0.38), (0.82, 0.78, 0.7),
                               (0.5, 0.52, 0.58)),
@@ -72,7 +164,7 @@ _OUTDOOR_STYLE = {
                light=Light((0.4, -0.5, 0.75), 0.45, (1.0, 0.98, 0.92)),
                sky=dict(top=(0.33, 0.52, 0.85), horizon=(0.75, 0.82, 0.92), clouds=0.6)),
     # k: rural two-lane road with curves, fields, many trees and hedges, few houses, few pedestrians
-    "k": dict(road_half=3.5, sidewalk=1.8, amp=(10.0, 25.0), wavelength=(250.0, 500.0), cam_height=1.65,
+    "k": dict(road_half=3.5, sidewalk=1.8, fps=10.0, cam_height=1.65,
               hfov=80.0, lane=1.75, building_p=0.18, building_h=(4, 9), building_lat=16.0,
               building_cols=((0.9, 0.88, 0.82), (0.72, 0.36, 0.28), (0.85, 0.75, 0.55), (0.6, 0.62, 0.55)),
               window_col=(0.3, 0.3, 0.35), tree_p=0.9, trees_far=3, hedge_p=0.35, fence_p=0.45,
@@ -101,12 +193,12 @@ class _CellDraft:
 
 
 class OutdoorWorld:
-    """An endless road with objects generated per 12 m cell from (seed, cell): any stretch can be rendered."""
+    """A road along one real drive (a KITTI odometry sequence at the world's frame rate), with objects
+    generated per 12 m cell of the drive's distance from (seed, cell): any stretch can be rendered."""
 
-    def __init__(self, world: str, seed: int):
-        self.world, self.seed = world, seed
+    def __init__(self, world: str, seed: int, drive: str = "00"):
+        self.world, self.seed, self.drive = world, seed, drive
         st = self.style = _OUTDOOR_STYLE[world]
-        rng = np.random.default_rng([seed, 99])
         self.c = {n: class_id(world, n) for n in CLASSES[world]}
         base = Primitives()
         rh, sw = st["road_half"], st["sidewalk"]
@@ -120,8 +212,9 @@ class OutdoorWorld:
         else:  # a footpath on the right only; fields beyond
             regions = ((-rh, rh, 0), (rh + 0.6, rh + 0.6 + sw, 1))
             markings = ((0.0, True), (-rh + 0.25, False), (rh - 0.25, False))
-        self.road = RoadLayout(float(rng.uniform(*st["amp"])), float(rng.uniform(*st["wavelength"])),
-                               float(rng.uniform(0, 2 * np.pi)), regions, 2, markings)
+        self.track = trajectories.kitti_track(drive).resampled(st["fps"])
+        self.distance = self.track.distance()
+        self.road = RoadLayout.along_drive(self.track.xy, self.distance, st["lane"], regions, 2, markings)
         self.base = base
         self.env = Environment(st["light"], sky=dict(st["sky"], cls=self.c["sky"]), road=self.road)
         self._cells = {}
@@ -144,7 +237,19 @@ class OutdoorWorld:
         for lat, speed, prob in self.style["moving"]:
             if rng.random() < prob:
                 cell.moving.append(("car", cell.y0 + rng.uniform(0, CELL), lat, speed, rng.integers(1 << 30)))
-        return cell.prims.rows, cell.moving
+        rows = cell.prims.rows
+        if rows:
+            centres = np.stack([row[1] for row in rows])
+            kept = self._own_stretch(centres, cell.y0, cell.y0 + CELL)
+            rows = [row for row, keep in zip(rows, kept) if keep]
+        return rows, cell.moving
+
+    def _own_stretch(self, points: np.ndarray, lo: float, hi: float) -> np.ndarray:
+        """(n,) bool: the nearest part of the road to each point (n, 2 or 3) is the stretch [lo, hi] (metres
+        along) it was placed beside. False where a sharp turn or a loop brings another part of the road
+        nearer: there an object laid out beside [lo, hi] would stand on or across that road."""
+        near, _ = self.road.windowed(lo - 60.0, hi + 60.0).road_coords(points)
+        return (near >= lo - FOLD_TOLERANCE) & (near <= hi + FOLD_TOLERANCE)
 
     def _building(self, cell: _CellDraft, side: int):
         st, rng, y0 = self.style, cell.rng, cell.y0
@@ -282,14 +387,16 @@ class OutdoorWorld:
             p.sphere((x, y, 1.75), 0.14, c["cyclist"], NOISE, (0.9, 0.9, 0.2), param=4.0, seed=s)
 
     def scene(self, along: float, t: float, span: float = 0.0) -> dict:
-        """Primitives for cameras in [along, along + span] (metres) at time `t` (seconds).
+        """Primitives for cameras in [along, along + span] (metres driven) at time `t` (seconds).
 
         The static objects depend only on that range (never on t), so the frames of one snippet share them.
+        Movers where a turn folds the roadside onto the road are left out, as the static objects are.
         """
         lo, hi = along - 25.0, along + span + 110.0
         margin = self.vmax * abs(t)  # a mover seen now may have started in a farther cell
         p = Primitives()
         p.rows = list(self.base.rows)
+        movers = []
         for j in range(int(math.floor((lo - margin) / CELL)), int(math.floor((hi + margin) / CELL)) + 1):
             rows, moving = self.cell(j)
             if lo <= (j + 1) * CELL and j * CELL <= hi:
@@ -297,11 +404,22 @@ class OutdoorWorld:
             for kind, a0, lat, speed, s in moving:
                 a = a0 + speed * t
                 if lo < a < hi:
+                    movers.append((kind, a, lat, s))
+        if movers:
+            spots = np.array([self.road.place(a, lat)[:2] for _, a, lat, _ in movers])
+            for (kind, a, lat, s), spot in zip(movers, spots):
+                if self._own_stretch(spot[None], a, a)[0]:
                     self._moving(p, kind, a, lat, s)
         return p.arrays()
 
-    def camera(self, along: float, lat: float, pitch=0.0, roll=0.0, dyaw=0.0) -> np.ndarray:
-        """Camera-to-world pose (4, 4) of a car camera driving along the road."""
-        x, y, _ = self.road.place(along, lat)
-        psi = float(self.road.heading(along)) + dyaw
-        return look_pose(np.array([x, y, self.style["cam_height"]]), psi, pitch, roll)
+    def environment(self, along: float, span: float = 0.0) -> Environment:
+        """The ground and sky of a scene for cameras in [along, along + span]: the road matched to that stretch."""
+        return dataclasses.replace(self.env, road=self.road.windowed(along + WINDOW[0], along + span + WINDOW[1]))
+
+    def camera(self, frame: int) -> np.ndarray:
+        """Camera-to-world pose (4, 4) of the drive's frame `frame`: its planar position, heading and body
+        pitch and roll (bss.data.trajectories), at the world's camera height above the flat ground."""
+        tr = self.track
+        x, y = tr.xy[frame]
+        return look_pose(np.array([x, y, self.style["cam_height"]]), tr.heading[frame], tr.pitch[frame],
+                         tr.roll[frame])
