@@ -8,12 +8,12 @@
 stages:
   prepare_cs:
     cmd: python -m stages.prepare --dataset cs --out data/prepared/cs --figure reports/figures/prepared_cs.png
-    deps: [stages/prepare.py, stages/cli.py, bss/errors.py, bss/data, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py]
+    deps: [stages/prepare.py, stages/cli.py, bss/errors.py, bss/data, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, splits/kitti/odometry_poses]
     params: [datasets.cs]
     outs: [data/prepared/cs, reports/figures/prepared_cs.png: {cache: false}]
   prepare_k:
     cmd: python -m stages.prepare --dataset k --out data/prepared/k --figure reports/figures/prepared_k.png
-    deps: [stages/prepare.py, stages/cli.py, bss/errors.py, bss/data, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py]
+    deps: [stages/prepare.py, stages/cli.py, bss/errors.py, bss/data, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, splits/kitti/odometry_poses]
     params: [datasets.k]
     outs: [data/prepared/k, reports/figures/prepared_k.png: {cache: false}]
   prepare_sn:
@@ -26,6 +26,13 @@ stages:
     deps: [stages/prepare.py, stages/cli.py, bss/errors.py, bss/data, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py]
     params: [datasets.sun]
     outs: [data/prepared/sun, reports/figures/prepared_sun.png: {cache: false}]
+  # The road world against KITTI's real test drives it follows: motion, Table IV's trivial rows, a warp check
+  drives:
+    cmd: python -m stages.drives --dataset k --md reports/drives.md --metrics reports/drives.json --figure reports/figures/drives.png
+    deps: [stages/drives.py, stages/cli.py, bss/errors.py, bss/data, bss/evaluate/drives.py, bss/evaluate/odometry.py, bss/evaluate/baselines.py, bss/geometry.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, splits/kitti/odometry_poses]
+    params: [datasets.k, evaluate.ate_snippet]
+    metrics: [reports/drives.json: {cache: false}]
+    outs: [reports/drives.md: {cache: false}, reports/figures/drives.png: {cache: false}]
 
   supervise_cs:
     cmd: python -m stages.supervise --dataset cs --data data/prepared/cs --out models/supervise_cs --live reports/live/supervise_cs --curves reports/figures/training/supervise_cs.png

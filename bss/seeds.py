@@ -38,16 +38,23 @@ KEYS = (
     "sup_scale", "self_scale", "boot_scale",
     "self_ate09_mean", "boot_ate09_mean", "zero_ate09_mean", "cv_ate09_mean",
     "self_ate10_mean", "boot_ate10_mean", "zero_ate10_mean", "cv_ate10_mean",
+    "self_rpe_rot_deg", "boot_rpe_rot_deg", "zero_rpe_rot_deg", "cv_rpe_rot_deg",
+    "self_rpe_dir_deg", "boot_rpe_dir_deg", "cv_rpe_dir_deg",
+    "consistency_vote_gain",
 )
 PREDICTORS = {"sup": "supervised", "self": "self-supervised", "boot": "bootstrapped",
-              "const": "constant depth", "zero": "zero motion", "cv": "constant velocity"}
+              "const": "constant depth", "zero": "zero motion", "cv": "constant velocity",
+              "consistency": "consistency diagnostic:"}
 QUANTITIES = {"miou": "mean IoU (%)", "abs_rel": "AbsRel", "scale": "scale",
-              "ate09_mean": "ATE 09", "ate10_mean": "ATE 10"}
+              "ate09_mean": "ATE 09", "ate10_mean": "ATE 10",
+              "rpe_rot_deg": "probe rotation error (deg)", "rpe_dir_deg": "probe translation direction error (deg)",
+              "vote_gain": "vote ceiling (mean IoU points)"}
 
 
 @dataclass(frozen=True)
 class Claim:
-    """The paper's claim that `boot` beats `ref` on one number (Tables I-IV), or a trivial baseline's."""
+    """The claim that predictor `boot` beats `ref` on one number: the paper's (Tables I-IV), or a learned
+    predictor's against a trivial baseline (`boot` may then name the self-supervised one)."""
     boot: str
     ref: str
     higher_is_better: bool
@@ -64,6 +71,14 @@ CLAIMS = (
     Claim("boot_ate10_mean", "zero_ate10_mean", False),
     Claim("boot_ate09_mean", "cv_ate09_mean", False),
     Claim("boot_ate10_mean", "cv_ate10_mean", False),
+    Claim("self_ate09_mean", "cv_ate09_mean", False),  # on real motion, straight ahead is no longer enough
+    Claim("self_ate10_mean", "cv_ate10_mean", False),
+    Claim("self_abs_rel", "const_abs_rel", False),
+    # the probe snippets: does a pose net read each snippet's own rotation and direction of travel?
+    Claim("boot_rpe_rot_deg", "zero_rpe_rot_deg", False),
+    Claim("self_rpe_rot_deg", "zero_rpe_rot_deg", False),
+    Claim("boot_rpe_dir_deg", "cv_rpe_dir_deg", False),
+    Claim("self_rpe_dir_deg", "cv_rpe_dir_deg", False),
 )
 
 
@@ -305,7 +320,7 @@ def seeds_markdown(records: list[dict]) -> str:
             lines.append(f"| {label(key)} | {_mean_sd(key, s)} | {s.n} |")
         claims = gains(group)
         if claims:
-            lines += ["", "| claimed gain | boot − ref, mean ± sd | seeds | verdict |", "|---|---|---|---|"]
+            lines += ["", "| claimed gain | predictor − reference, mean ± sd | seeds | verdict |", "|---|---|---|---|"]
             for claim, diff, gain in claims:
                 better = "higher" if claim.higher_is_better else "lower"
                 name = f"{label(claim.boot)} vs {PREDICTORS[claim.ref.split('_', 1)[0]]} ({better} is better)"

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import hashlib
 
-import cv2
 import numpy as np
 import pytest
 
@@ -16,6 +15,7 @@ from bss.data.synthetic.items import FURNITURE, WallFrame, build_furniture
 from bss.data.synthetic.materials import GLASS, MATERIALS, NOISE, SOFT, Surface
 from bss.data.synthetic.noise import lattice_hash, pulse, value_noise
 from bss.data.synthetic.scene import PRIMITIVE_COLUMNS, Primitives
+from bss.evaluate.drives import true_warp_error
 
 H, W = 64, 128
 
@@ -23,20 +23,9 @@ H, W = 64, 128
 def warp_error(img0, d0, img1, d1, K, T0, T1):
     """Inverse-warp view 0 into view 1 with view 1's depth and the poses (eq. 1): (mean |error|, median,
     mean |img1 - img0| as a no-warp baseline), in grey levels over pixels visible in both views."""
-    u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
-    pts = (np.stack([u, v, np.ones_like(u)], -1) @ np.linalg.inv(K).T) * d1[..., None]
-    T = np.linalg.inv(T0) @ T1  # camera 1 -> camera 0
-    cam0 = pts @ T[:3, :3].T + T[:3, 3]
-    z = cam0[..., 2]
-    proj = cam0 @ K.T
-    mu, mv = (proj[..., 0] / z).astype(np.float32), (proj[..., 1] / z).astype(np.float32)
-    warped = cv2.remap(img0.astype(np.float32), mu, mv, cv2.INTER_LINEAR)
-    seen = cv2.remap(d0, mu, mv, cv2.INTER_NEAREST)
-    valid = (d1 > 0) & (z > 0.1) & (mu > 0) & (mu < W - 1) & (mv > 0) & (mv < H - 1) & (np.abs(seen - z) < 0.03 * z)
-    err = np.abs(warped - img1).mean(-1)[valid]
-    base = np.abs(img0.astype(np.float32) - img1).mean(-1)[valid]
-    assert valid.mean() > 0.4  # sky (no depth) is invalid: about half of an outdoor view
-    return err.mean(), np.median(err), base.mean()
+    e = true_warp_error(img0, d0, img1, d1, K, T0, T1)
+    assert e.visible > 0.4  # sky (no depth) is invalid: about half of an outdoor view
+    return e.warped, e.warped_median, e.unwarped
 
 
 def _turn_and_straight(w: OutdoorWorld) -> tuple[int, int]:

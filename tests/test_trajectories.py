@@ -48,21 +48,27 @@ def test_the_shipped_sequences_are_kittis_eleven_drives():
         trajectories.kitti_track("11")
 
 
-def test_ground_track_keeps_planar_position_and_heading_and_the_body_pitch_only():
-    """A drive around a full circle, climbing a steady slope (a constant 4 degree pitch) with one 1-degree
-    nod at frame 30: heading unwraps past 2 pi, the slope's pitch goes, the nod stays, the height goes."""
-    n = 72
-    yaw = np.linspace(0, 2 * np.pi * 71 / 72 * 1.2, n)
-    pitch = np.radians(4.0) + np.radians(1.0) * (np.arange(n) == 30)
-    poses = np.stack([_kitti_pose(10 * np.sin(a), 10 * np.cos(a), a, p, height=0.1 * i)
-                      for i, (a, p) in enumerate(zip(yaw, pitch))])
+def test_ground_track_keeps_planar_position_heading_and_the_pitch_against_the_road():
+    """A drive 1.2 times around a circle, climbing a steady 4-degree slope with the camera tilted 1 degree
+    down against it and one extra 1-degree nod at frame 30: the heading unwraps past 2 pi, the height and the
+    slope go, the mounting tilt and the nod stay."""
+    n, slope, mount = 72, np.radians(4.0), np.radians(1.0)
+    yaw = np.linspace(0, 2 * np.pi * 1.2, n)
+    xz = np.stack([10 * np.sin(yaw), 10 * np.cos(yaw)], 1)
+    height = np.concatenate([[0], np.cumsum(np.hypot(*np.diff(xz, axis=0).T))]) * np.tan(slope)
+    pitch = mount - slope + np.radians(1.0) * (np.arange(n) == 30)  # the camera looks up the hill
+    poses = np.stack([_kitti_pose(x, z, a, p, h) for (x, z), a, p, h in zip(xz, yaw, pitch, height)])
     track = trajectories.ground_track(poses)
     np.testing.assert_allclose(track.xy, poses[:, [0, 2], 3], atol=1e-12)  # KITTI x, z -> our x, y
     np.testing.assert_allclose(track.heading, yaw, atol=1e-9)  # 1.2 turns: unwrapped
-    # the trend is 3 box filters of 11 frames (1 s): their centre weight is 91 / 11^3
-    assert abs(track.pitch[10]) < 1e-9
-    assert track.pitch[30] == pytest.approx(np.radians(1.0) * (1 - 91 / 11 ** 3), abs=1e-9)
+    np.testing.assert_allclose(track.pitch, mount + np.radians(1.0) * (np.arange(n) == 30), atol=1e-9)
     np.testing.assert_allclose(track.roll, 0.0, atol=1e-9)
+
+
+def test_road_slope_is_measured_over_distance_so_a_stop_keeps_it():
+    xy = np.stack([np.array([0, 1, 2, 2, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14.0]), np.zeros(17)], 1)
+    slope = trajectories.road_slope(xy, 0.1 * xy[:, 0])  # 10% up, with a stop at x = 2
+    np.testing.assert_allclose(slope, np.arctan(0.1), atol=1e-12)
 
 
 def test_angles_invert_look_pose():

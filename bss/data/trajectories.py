@@ -3,10 +3,13 @@
 The files (splits/kitti/odometry_poses/, splits/README.md names the source and the licence) hold one
 camera-to-world pose of the left camera per frame, 10 Hz: 12 floats a line, the 3x4 matrix row by row, in
 the first camera's frame (x right, y down, z forward). `ground_track` turns them into what the flat world
-keeps (docs/datasets.md, "Real trajectories"):
+keeps (docs/worlds.md):
 - the planar position (KITTI's x and z; our world's x and y, z up) and the heading, exactly;
-- pitch and roll only as the car body's fast motion, each minus its 1-s moving trend: the slow part is the
-  hills' slope, which a camera above flat ground would turn into a tilt against the ground;
+- the pitch against the road under the car: the camera's pitch plus the road's slope along the drive (the
+  height's change over SLOPE_METRES of distance), so the camera's mounting tilt and the body's nods stay,
+  while a hill, which the flat ground does not have, does not tilt the view against the ground;
+- the roll as the body's fast motion only, minus its 1-s moving trend (a road's bank cannot be told from
+  the trajectory);
 - not the height: the camera rides at the world's camera height above the flat ground.
 
 All arithmetic here is IEEE (no BLAS, no libm trigonometry; bss.data.synthetic.fpmath), so the rendered
@@ -26,7 +29,8 @@ from bss.data.synthetic import fpmath
 POSES_DIR = SPLITS_DIR / "kitti" / "odometry_poses"
 SEQUENCES = tuple(f"{i:02d}" for i in range(11))
 KITTI_HZ = 10.0
-TREND_SECONDS = 1.0  # pitch and roll keep what changes faster than this (the body), not the slope of the road
+TREND_SECONDS = 1.0  # roll keeps what changes faster than this (the body), not the bank of the road
+SLOPE_METRES = 10.0  # the road's slope at a frame: its height change from 5 m behind to 5 m ahead
 
 
 def read_poses(path: str | Path) -> np.ndarray:
@@ -128,10 +132,28 @@ def ground_track(poses: np.ndarray, hz: float = KITTI_HZ) -> GroundTrack:
     xy = np.stack([poses[:, 0, 3], poses[:, 2, 3]], 1)
     heading, pitch, roll = _angles(rotation)
     heading = np.concatenate([[heading[0]], heading[0] + np.cumsum(_wrap(np.diff(heading)))])
-    half = int(round(TREND_SECONDS * hz / 2))
-    pitch = pitch - moving_average(pitch, half)
-    roll = roll - moving_average(roll, half)
+    pitch = pitch + road_slope(xy, -poses[:, 1, 3])
+    roll = roll - moving_average(roll, int(round(TREND_SECONDS * hz / 2)))
     return GroundTrack(xy, heading, pitch, roll, float(hz))
+
+
+def road_slope(xy: np.ndarray, height: np.ndarray) -> np.ndarray:
+    """(N,) radians uphill of a drive's road at each frame: atan of the height's change over SLOPE_METRES of
+    distance, centred on the frame (measured over distance, not time, so a standing car keeps its slope)."""
+    distance = np.concatenate([[0.0], np.cumsum(fpmath.hypot(*np.diff(xy, axis=0).T))])
+    keep = np.concatenate([[True], np.diff(distance) > 0])
+    if keep.sum() < 2:
+        return np.zeros(len(xy))
+    at = np.clip(distance[:, None] + np.array([-0.5, 0.5]) * SLOPE_METRES, 0.0, distance[-1])
+    ends = np.stack([interp(distance[keep], height[keep], at[:, i]) for i in range(2)], 1)
+    run = at[:, 1] - at[:, 0]
+    return fpmath.arctan(np.where(run > 0, (ends[:, 1] - ends[:, 0]) / np.where(run > 0, run, 1.0), 0.0))
+
+
+def interp(x: np.ndarray, y: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """y(x) linearly interpolated at `at` (x increasing), written out in IEEE arithmetic."""
+    i = np.clip(np.searchsorted(x, at, side="right") - 1, 0, len(x) - 2)
+    return y[i] + (y[i + 1] - y[i]) * ((at - x[i]) / (x[i + 1] - x[i]))
 
 
 def _wrap(angle: np.ndarray) -> np.ndarray:

@@ -265,3 +265,23 @@ def contact_sheet(data_dir: str | Path, png_path: str | Path, per_split: int = S
     fig.legend(handles=handles, loc="lower center", ncol=6, fontsize=6, frameon=False)
     fig.tight_layout(rect=(0, 0.04 + 0.01 * len(handles) / 6, 1, 1))
     _save(fig, png_path, dpi=SHEET_DPI)
+
+
+def image_rows(rows: list[tuple[str, list[np.ndarray]]], png_path: str | Path, title: str) -> None:
+    """Rows of RGB images (H, W, 3), each row with a caption on its left (reports/figures/drives.png)."""
+    h, w = rows[0][1][0].shape[:2]
+    cols = max(len(images) for _, images in rows)
+    caption_in = 1.6
+    fig, axes = plt.subplots(len(rows), cols, squeeze=False,
+                             figsize=(cols * PANEL_IN + caption_in, len(rows) * PANEL_IN * h / w + TITLE_IN))
+    for r, (caption, images) in enumerate(rows):
+        for c, ax in enumerate(axes[r]):
+            ax.imshow(images[c] if c < len(images) else np.zeros((h, w, 3), np.uint8), interpolation="nearest")
+            ax.set_xticks([])
+            ax.set_yticks([])
+        axes[r, 0].set_ylabel(caption, fontsize=6, rotation=0, ha="right", va="center")
+    fig.suptitle(title, fontsize=9)
+    width, height = fig.get_size_inches()
+    fig.subplots_adjust(left=caption_in / width, right=0.99, top=1 - TITLE_IN / height, bottom=0.01, wspace=0.03,
+                        hspace=0.06)
+    _save(fig, png_path)

@@ -98,6 +98,12 @@ def _outdoor(world: str, seed: int, drive: str) -> OutdoorWorld:
     return OutdoorWorld(world, seed, drive)
 
 
+def sequence_world(world: str, seed: int, split: str) -> OutdoorWorld:
+    """The world an odometry split (odom_09, odom_10) of world `world` with params seed `seed` renders."""
+    (drive,) = DRIVES[world][split]
+    return _outdoor(world, _split_seed(_split_seed(seed, split), drive), drive)
+
+
 def drive_frames(world: str, split: str) -> int:
     """Frames of the drive an odometry split renders at the world's frame rate (its largest size)."""
     (drive,) = DRIVES[world][split]
@@ -145,10 +151,9 @@ def render_item(spec: WorldSpec, ref: tuple):
     H, W = spec.height, spec.width
     if spec.world in OUTDOOR:
         if kind == "sequence":  # every frame of one real drive, in order
-            (drive,) = DRIVES[spec.world][split]
-            world = _outdoor(spec.world, _split_seed(sseed, drive), drive)
+            world = sequence_world(spec.world, spec.seed, split)
             if index >= len(world.track):
-                raise IndexError(f"item {ref!r}: drive {drive} has {len(world.track)} frames")
+                raise IndexError(f"item {ref!r}: drive {world.drive} has {len(world.track)} frames")
             frames, t0 = [int(index)], index / world.style["fps"]
         else:
             n = 3 if kind in _SNIPPETS else 1

@@ -57,7 +57,7 @@ class RoadLayout:
         along = np.arange(-EXTEND, distance[-1] + EXTEND + STEP, STEP)
         inside = np.clip(along, 0.0, distance[-1])
         keep = np.concatenate([[True], np.diff(distance) > 0])  # a standing car repeats its distance
-        line = np.stack([_lerp(distance[keep], xy[keep, i], inside) for i in range(2)], 1)
+        line = np.stack([trajectories.interp(distance[keep], xy[keep, i], inside) for i in range(2)], 1)
         line = trajectories.moving_average(line, SMOOTH_HALF)
         for end, sign in ((along < 0, -1), (along > distance[-1], 1)):  # straight on beyond the drive
             edge = np.nonzero(~end)[0][0 if sign < 0 else -1]
@@ -138,12 +138,6 @@ def _length(v: np.ndarray) -> np.ndarray:
     """|v| over the last axis of length 2 (sqrt is IEEE-exact, so the same bits on every CPU)."""
     v = np.asarray(v, np.float64)
     return np.sqrt(v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1])
-
-
-def _lerp(x: np.ndarray, y: np.ndarray, at: np.ndarray) -> np.ndarray:
-    """y(x) linearly interpolated at `at` (x increasing): written out, as every step here is plain IEEE."""
-    i = np.clip(np.searchsorted(x, at, side="right") - 1, 0, len(x) - 2)
-    return y[i] + (y[i + 1] - y[i]) * ((at - x[i]) / (x[i + 1] - x[i]))
 
 
 CELL = 12.0  # metres of road per procedurally generated cell

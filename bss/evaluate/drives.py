@@ -1,0 +1,122 @@
+"""The stand-in road worlds against the real drives they follow (reports/drives.md, stage `drives`).
+
+- Motion of each test drive (KITTI 09 and 10): metres and degrees of heading per frame.
+- Table IV's trivial rows (zero motion, straight ahead at constant velocity) under Table IV's protocol
+  (bss.evaluate.odometry), on the real poses (all six degrees of freedom) and on the stand-in's cameras
+  (planar position, heading, the body's pitch and roll, a fixed height): they differ only by what the flat
+  world leaves out of the real pose.
+- A geometry check of the renderer on real motion: with the true depth and poses, the next frame warped onto
+  this one (eq. 1) against the unwarped next frame, on the drive's sharpest turns and straightest stretches.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import torch
+
+from bss.data import synthetic, trajectories
+from bss.data.synthetic import OutdoorWorld, intrinsics, render
+from bss.evaluate import odometry
+from bss.evaluate.baselines import ConstantVelocity, ZeroMotion
+from bss.geometry import pose_vec2mat
+
+TEST_DRIVES = ("09", "10")
+CHECK_FRAMES = 8  # turning and straight frames per drive for the warp check
+DEPTH_AGREEMENT = 0.03  # the warp check scores pixels whose source depth agrees with the warped one to 3%
+
+
+def motion(track: trajectories.GroundTrack) -> dict:
+    """Metres and heading change per frame of a drive: mean, 5th-95th percentile, maximum."""
+    step = np.diff(track.distance())
+    turn = np.degrees(np.abs(np.diff(track.heading)))
+    return {"frames": len(track), "metres_mean": float(step.mean()), "metres_p05": float(np.percentile(step, 5)),
+            "metres_p95": float(np.percentile(step, 95)), "turn_deg_mean": float(turn.mean()),
+            "turn_deg_p95": float(np.percentile(turn, 95)), "turn_deg_max": float(turn.max())}
+
+
+def trivial_ate(cam_to_world: np.ndarray, snippet: int) -> dict[str, dict[str, float]]:
+    """Table IV's zero-motion and constant-velocity rows (ATE mean and std) of a drive's poses (N, 4, 4)."""
+    dummy = torch.zeros(1, 3, 3, 1, 1)  # the trivial predictors never look at the frames
+    out = {}
+    for name, net in (("zero", ZeroMotion()), ("cv", ConstantVelocity())):
+        window = pose_vec2mat(net(dummy).reshape(-1, 6).double()).reshape(2, 4, 4)
+        windows = window.expand(len(cam_to_world) - 2, 2, 4, 4)
+        out[name] = odometry.summarize(odometry.sequence_ate(windows, cam_to_world, snippet))
+    return out
+
+
+def stand_in_cameras(world: OutdoorWorld) -> np.ndarray:
+    """The stand-in's camera-to-world pose of every frame of its drive (N, 4, 4)."""
+    return np.stack([world.camera(f) for f in range(len(world.track))])
+
+
+@dataclass(frozen=True)
+class WarpError:
+    """Absolute grey-level errors over the pixels both views see: the true warp's mean and median, no warp's
+    mean."""
+
+    warped: float
+    warped_median: float
+    unwarped: float
+    visible: float  # fraction of the pixels scored
+
+
+def true_warp_error(img0, d0, img1, d1, K, T0, T1) -> WarpError:
+    """Inverse-warp view 0 (H, W, 3) into view 1 with view 1's depth d1 (H, W) and the camera-to-world poses
+    (eq. 1, bilinear), scored where the source sees the same surface (its depth agrees) and there is depth."""
+    H, W = d1.shape
+    u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
+    points = (np.stack([u, v, np.ones_like(u)], -1) @ np.linalg.inv(K).T) * d1[..., None]
+    T = np.linalg.inv(T0) @ T1  # camera 1 -> camera 0
+    cam0 = points @ T[:3, :3].T + T[:3, 3]
+    z = cam0[..., 2]
+    proj = cam0 @ K.T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mu, mv = (proj[..., 0] / z).astype(np.float32), (proj[..., 1] / z).astype(np.float32)
+    warped = cv2.remap(img0.astype(np.float32), mu, mv, cv2.INTER_LINEAR)
+    seen = cv2.remap(d0, mu, mv, cv2.INTER_NEAREST)
+    valid = ((d1 > 0) & (z > 0.1) & (mu > 0) & (mu < W - 1) & (mv > 0) & (mv < H - 1)
+             & (np.abs(seen - z) < DEPTH_AGREEMENT * z))
+    err = np.abs(warped - img1).mean(-1)[valid]
+    base = np.abs(img0.astype(np.float32) - img1).mean(-1)[valid]
+    return WarpError(float(err.mean()), float(np.median(err)), float(base.mean()), float(valid.mean()))
+
+
+def turning_and_straight(world: OutdoorWorld, count: int) -> dict[str, np.ndarray]:
+    """The `count` frames (moving at 1 m/s or more) whose heading changes most, and least, to the next one."""
+    turn = np.abs(np.diff(world.track.heading))
+    moving = np.nonzero(np.diff(world.distance) * world.style["fps"] >= synthetic.MIN_SPEED)[0]
+    order = moving[np.argsort(turn[moving], kind="stable")]
+    return {"turning": np.sort(order[-count:]), "straight": np.sort(order[:count])}
+
+
+def render_pair(world: OutdoorWorld, frame: int, height: int, width: int, later: int = 1):
+    """Frames `frame` and `frame + later` of a drive at one instant (all static): [(image, depth, pose)] x 2."""
+    K = intrinsics(height, width, world.style["hfov"])
+    along = world.distance[frame]
+    span = world.distance[frame + later] - along
+    scene, env = world.scene(along, 0.0, span), world.environment(along, span)
+    views = []
+    for f in (frame, frame + later):
+        pose = world.camera(f)
+        image, depth, _ = render(scene, env, K, pose, height, width)
+        views.append((image, depth, pose))
+    return views, K
+
+
+def warp_check(world: OutdoorWorld, height: int, width: int, count: int = CHECK_FRAMES) -> dict:
+    """Per kind of stretch (turning, straight): mean heading change, true-warp and unwarped errors."""
+    out = {}
+    for kind, frames in turning_and_straight(world, count).items():
+        errors = []
+        for f in frames:
+            (a, b), K = render_pair(world, int(f), height, width)
+            errors.append(true_warp_error(a[0], a[1], b[0], b[1], K, a[2], b[2]))
+        out[kind] = {"frames": [int(f) for f in frames],
+                     "turn_deg": float(np.degrees(np.abs(np.diff(world.track.heading))[frames]).mean()),
+                     "warped": float(np.mean([e.warped for e in errors])),
+                     "unwarped": float(np.mean([e.unwarped for e in errors])),
+                     "visible": float(np.mean([e.visible for e in errors]))}
+    return out
