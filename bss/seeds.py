@@ -48,7 +48,7 @@ PREDICTORS = {"sup": "supervised", "self": "self-supervised", "boot": "bootstrap
 QUANTITIES = {"miou": "mean IoU (%)", "abs_rel": "AbsRel", "scale": "scale",
               "ate09_mean": "ATE 09", "ate10_mean": "ATE 10",
               "rpe_rot_deg": "probe rotation error (deg)", "rpe_dir_deg": "probe translation direction error (deg)",
-              "vote_gain": "vote ceiling (mean IoU points)"}
+              "vote_gain": "where both neighbours outvote the target, how much more often they are right (pp)"}
 
 
 @dataclass(frozen=True)
