@@ -9,12 +9,13 @@ Cars, cyclists and walking pedestrians move, so the outlier mask (eq. 6) has rea
 
 The worlds (classes of bss.data.classes; the gap between cs and k is palette, light and object mix, not
 geometry style):
-- cs: a straight-ish four-lane city street between continuous facades with window grids, tiled sidewalks,
-  parked and moving cars, many pedestrians, cyclists on the sidewalk path, poles with signs, street trees,
-  void bins; high sun, blue sky.
-- k: a curving two-lane rural road (so odometry has rotation), grass fields, many large trees, hedges and
-  wooden fences, a few houses, a footpath on one side, rare pedestrians and cyclists, oncoming cars only;
-  low warm sun, hazier sky.
+- cs: a four-lane city street along KITTI's urban drives (00, 05, 08 to train, 06, 07 to test; resampled to
+  Cityscapes' 17 Hz) between continuous facades with window grids, tiled sidewalks, parked and moving cars,
+  many pedestrians, cyclists on the sidewalk path, poles with signs, street trees, void bins; high sun, blue sky.
+- k: a two-lane rural road along KITTI's drives (00-08 to train, 09 and 10 to test, 10 Hz), grass fields,
+  many large trees, hedges and wooden fences, a few houses, a footpath on one side, rare pedestrians and
+  cyclists, oncoming cars only; low warm sun, hazier sky. Both roads follow the real drive's turns, speed and
+  stops (bss.data.synthetic.outdoor, bss.data.trajectories, docs/worlds.md).
 - sn: furnished rooms (bedroom, living room, kitchen, bathroom, office) with ScanNet's 20 classes; pale
   walls, carpet or light wood; a hand-held camera (drift, 6-DoF shake) at 30 fps, ceiling is void.
 - sun: the same kinds of rooms in a warmer style (tiles, dark wood), more clutter and SUN RGB-D's 37 classes
