@@ -36,7 +36,7 @@ datasets:
       snippet_stride: 1
   sn:
     source: scannet
-    root: data/raw/scannet
+    root: data/raw/scannet/scannet_frames_25k   # the 25k frames' folder (docs/real_datasets.md, ScanNet v2)
     height: 384
     width: 768
     seed: 13
