@@ -38,7 +38,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bss.data.synthetic import fpmath
 from bss.data.synthetic.indoor import IndoorRoom
 from bss.data.synthetic.outdoor import OutdoorWorld
 from bss.data.synthetic.raycast import render

@@ -27,8 +27,8 @@ from bss.data.synthetic.scene import CLOTHES, SKIN, Environment, Light, Primitiv
 STEP = 1.0  # metres of the driving line's parameter between the road's polyline vertices
 EXTEND = 250.0  # metres of straight road added before the drive's start and after its end
 SMOOTH_HALF = 3  # the driving line: 3 box filters of 2 * 3 + 1 vertices (sd ~3.5 m) over the drive's path
-WINDOW = (-40.0, 140.0)
-COARSE = 6  # road_coords' first pass looks at every 6th vertex  # metres of the line, from the scene's first camera, that ground points are matched to
+WINDOW = (-40.0, 140.0)  # metres of the line, from the scene's first camera, that ground points are matched to
+COARSE = 6  # road_coords' first pass looks at every 6th vertex
 
 
 @dataclass(frozen=True, eq=False)
