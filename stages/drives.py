@@ -40,11 +40,10 @@ def measure(dataset: str, params_path: str) -> tuple[dict, list]:
         stretch = {"sharpest turn": 1 + int(np.argmax(turn[1:-1])),  # frames f - 1, f, f + 1
                    "slowest stretch": 1 + int(np.argmin(speed[:-1] + speed[1:]))}
         for what, f in stretch.items():
-            (a, b), _ = drives.render_pair(world, f - 1, cfg.height, cfg.width, later=2)
-            mid, _ = drives.render_pair(world, f, cfg.height, cfg.width)
+            views, _ = drives.render_views(world, [f - 1, f, f + 1], cfg.height, cfg.width)
             caption = (f"{drive} {what}\nframes {f - 1}-{f + 1}\n{speed[f]:.2f} m, "
                        f"{np.degrees(turn[f]):.2f} deg / frame")
-            rows.append((caption, [a[0], mid[0][0], b[0]]))
+            rows.append((caption, [image for image, _, _ in views]))
     return report, rows
 
 

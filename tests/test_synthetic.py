@@ -15,7 +15,7 @@ from bss.data.synthetic.items import FURNITURE, WallFrame, build_furniture
 from bss.data.synthetic.materials import GLASS, MATERIALS, NOISE, SOFT, Surface
 from bss.data.synthetic.noise import lattice_hash, pulse, value_noise
 from bss.data.synthetic.scene import PRIMITIVE_COLUMNS, Primitives
-from bss.evaluate.drives import true_warp_error
+from bss.evaluate.drives import true_warp_error, turning_and_straight
 
 H, W = 64, 128
 
@@ -28,13 +28,6 @@ def warp_error(img0, d0, img1, d1, K, T0, T1):
     return e.warped, e.warped_median, e.unwarped
 
 
-def _turn_and_straight(w: OutdoorWorld) -> tuple[int, int]:
-    """Frames of a drive where the heading changes most and least to the next frame (while moving)."""
-    turn = np.abs(np.diff(w.track.heading))
-    moving = np.diff(w.distance) > 0.5 * 10 / w.style["fps"]
-    return int(np.argmax(np.where(moving, turn, -1))), int(np.argmin(np.where(moving, turn, np.inf)))
-
-
 @pytest.mark.parametrize("world", ["cs", "k"])
 def test_outdoor_static_views_are_photometrically_consistent_on_turns_and_straights(world):
     """With the true depth and poses, a frame 0.1 s later in the real drive warps onto this one as well at its
@@ -43,7 +36,7 @@ def test_outdoor_static_views_are_photometrically_consistent_on_turns_and_straig
     K = intrinsics(H, W, w.style["hfov"])
     later = round(w.style["fps"] / 10)
     errors = []
-    for frame in _turn_and_straight(w):
+    for (frame,) in turning_and_straight(w, 1).values():  # the sharpest turn, then the straightest frame
         along, span = w.distance[frame], w.distance[frame + later] - w.distance[frame]
         scene, env = w.scene(along, 0.0, span), w.environment(along, span)  # one instant: everything static
         T0, T1 = w.camera(frame), w.camera(frame + later)

@@ -60,9 +60,10 @@ def synthetic_source(ds: str, cfg) -> tuple[tuple[str, ...], dict[str, SplitSour
         if not isinstance(count, int) or isinstance(count, bool) or count <= 0:
             raise ConfigError(f"{key}.splits.{split}: expected a positive number of items, got {count!r}")
         kind = SPLIT_KINDS[split]
-        if kind == "sequence" and count > synthetic.drive_frames(world, split):
+        frames = synthetic.drive_frames(world, split) if kind == "sequence" else None
+        if frames is not None and count > frames:
             raise ConfigError(f"{key}.splits.{split}: {count} frames asked for; the real drive it follows "
-                              f"has {synthetic.drive_frames(world, split)} (bss.data.synthetic.DRIVES)")
+                              f"has {frames} (bss.data.synthetic.DRIVES)")
         rendered = _RENDER_KINDS.get(split, kind)
         splits[split] = SplitSource(kind, [(split, rendered, i) for i in range(count)], load)
     return CLASSES[world], splits

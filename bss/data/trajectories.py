@@ -88,8 +88,7 @@ class GroundTrack:
 
     def distance(self) -> np.ndarray:
         """(N,) metres driven from the first frame."""
-        step = fpmath.hypot(*np.diff(self.xy, axis=0).T)
-        return np.concatenate([[0.0], np.cumsum(step)])
+        return path_distance(self.xy)
 
     def resampled(self, hz: float) -> GroundTrack:
         """The same drive at another frame rate: every quantity linearly interpolated in time."""
@@ -140,7 +139,7 @@ def ground_track(poses: np.ndarray, hz: float = KITTI_HZ) -> GroundTrack:
 def road_slope(xy: np.ndarray, height: np.ndarray) -> np.ndarray:
     """(N,) radians uphill of a drive's road at each frame: atan of the height's change over SLOPE_METRES of
     distance, centred on the frame (measured over distance, not time, so a standing car keeps its slope)."""
-    distance = np.concatenate([[0.0], np.cumsum(fpmath.hypot(*np.diff(xy, axis=0).T))])
+    distance = path_distance(xy)
     keep = np.concatenate([[True], np.diff(distance) > 0])
     if keep.sum() < 2:
         return np.zeros(len(xy))
@@ -154,6 +153,11 @@ def interp(x: np.ndarray, y: np.ndarray, at: np.ndarray) -> np.ndarray:
     """y(x) linearly interpolated at `at` (x increasing), written out in IEEE arithmetic."""
     i = np.clip(np.searchsorted(x, at, side="right") - 1, 0, len(x) - 2)
     return y[i] + (y[i + 1] - y[i]) * ((at - x[i]) / (x[i + 1] - x[i]))
+
+
+def path_distance(xy: np.ndarray) -> np.ndarray:
+    """(N,) metres along a planar path xy (N, 2) from its first point."""
+    return np.concatenate([[0.0], np.cumsum(fpmath.hypot(*np.diff(xy, axis=0).T))])
 
 
 def _wrap(angle: np.ndarray) -> np.ndarray:

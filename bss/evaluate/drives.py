@@ -92,14 +92,14 @@ def turning_and_straight(world: OutdoorWorld, count: int) -> dict[str, np.ndarra
     return {"turning": np.sort(order[-count:]), "straight": np.sort(order[:count])}
 
 
-def render_pair(world: OutdoorWorld, frame: int, height: int, width: int, later: int = 1):
-    """Frames `frame` and `frame + later` of a drive at one instant (all static): [(image, depth, pose)] x 2."""
+def render_views(world: OutdoorWorld, frames: list[int], height: int, width: int):
+    """Frames `frames` (increasing) of a drive at one instant, so all static: ([(image, depth, pose)], K)."""
     K = intrinsics(height, width, world.style["hfov"])
-    along = world.distance[frame]
-    span = world.distance[frame + later] - along
+    along = world.distance[frames[0]]
+    span = world.distance[frames[-1]] - along
     scene, env = world.scene(along, 0.0, span), world.environment(along, span)
     views = []
-    for f in (frame, frame + later):
+    for f in frames:
         pose = world.camera(f)
         image, depth, _ = render(scene, env, K, pose, height, width)
         views.append((image, depth, pose))
@@ -112,7 +112,7 @@ def warp_check(world: OutdoorWorld, height: int, width: int, count: int = CHECK_
     for kind, frames in turning_and_straight(world, count).items():
         errors = []
         for f in frames:
-            (a, b), K = render_pair(world, int(f), height, width)
+            (a, b), K = render_views(world, [int(f), int(f) + 1], height, width)
             errors.append(true_warp_error(a[0], a[1], b[0], b[1], K, a[2], b[2]))
         out[kind] = {"frames": [int(f) for f in frames],
                      "turn_deg": float(np.degrees(np.abs(np.diff(world.track.heading))[frames]).mean()),

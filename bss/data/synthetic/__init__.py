@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bss.data.synthetic.indoor import IndoorRoom
-from bss.data.synthetic.outdoor import OutdoorWorld
+from bss.data.synthetic.outdoor import OutdoorWorld, drive_track
 from bss.data.synthetic.raycast import render
 from bss.data.synthetic.scene import intrinsics
 
@@ -107,7 +107,7 @@ def sequence_world(world: str, seed: int, split: str) -> OutdoorWorld:
 def drive_frames(world: str, split: str) -> int:
     """Frames of the drive an odometry split renders at the world's frame rate (its largest size)."""
     (drive,) = DRIVES[world][split]
-    return len(_outdoor(world, 0, drive).track)
+    return len(drive_track(world, drive))
 
 
 def _snippet_start(spec: WorldSpec, split: str, sseed: int, rng: np.random.Generator, frames: int):

@@ -81,11 +81,6 @@ class RoadLayout:
         tangent = self.tangent[k] + (self.tangent[k + 1] - self.tangent[k]) * f
         return point, tangent / _length(tangent)[..., None]
 
-    def heading(self, along):
-        """Angle of the road direction from +y towards +x."""
-        _, tangent = self._frame(along)
-        return fpmath.arctan2(tangent[..., 0], tangent[..., 1])
-
     def place(self, along, lat):
         """World (x, y) and box yaw of a point `lat` metres right of the centre line at `along`."""
         point, (tx, ty) = self._frame(along)
@@ -186,6 +181,11 @@ class _CellDraft:
     moving: list = field(default_factory=list)  # (kind, along at t = 0, lateral offset, speed m/s, seed)
 
 
+def drive_track(world: str, drive: str) -> trajectories.GroundTrack:
+    """KITTI drive `drive` at world `world`'s frame rate (k 10 Hz, cs 17 Hz): the camera path it renders."""
+    return trajectories.kitti_track(drive).resampled(_OUTDOOR_STYLE[world]["fps"])
+
+
 class OutdoorWorld:
     """A road along one real drive (a KITTI odometry sequence at the world's frame rate), with objects
     generated per 12 m cell of the drive's distance from (seed, cell): any stretch can be rendered."""
@@ -206,7 +206,7 @@ class OutdoorWorld:
         else:  # a footpath on the right only; fields beyond
             regions = ((-rh, rh, 0), (rh + 0.6, rh + 0.6 + sw, 1))
             markings = ((0.0, True), (-rh + 0.25, False), (rh - 0.25, False))
-        self.track = trajectories.kitti_track(drive).resampled(st["fps"])
+        self.track = drive_track(world, drive)
         self.distance = self.track.distance()
         self.road = RoadLayout.along_drive(self.track.xy, self.distance, st["lane"], regions, 2, markings)
         self.base = base
