@@ -41,9 +41,9 @@ def main() -> None:
         net["mfu"] = net["gflop"] / net["seconds"] / peak
     nets = results["networks"]["networks"]
     boot = results["train_steps"]["bootstrap"]
-    # What the bootstrapped step runs of its networks: each student's forward + backward, each teacher's forward.
-    boot["networks_seconds"] = sum(nets[name]["seconds"] for name in BOOTSTRAP_NETWORKS)
-    boot["step_over_networks"] = boot["seconds_per_step"] / boot["networks_seconds"]
+    # The same networks timed one by one in their own process, at another moment of a shared machine: beside the
+    # side-by-side ratio that train_steps measured, not instead of it.
+    boot["networks_alone_seconds"] = sum(nets[name]["seconds"] for name in BOOTSTRAP_NETWORKS)
     vs = results["view_synthesis"]
     vs["speedup"] = vs["reference_seconds"] / vs["fast_seconds"]
     vs["torch_path_speedup"] = vs["reference_seconds"] / vs["torch_path_seconds"]
@@ -63,7 +63,8 @@ def summary(r: dict) -> str:
         f"{name} {n['seconds'] * 1e3:.0f} ms MFU {n['mfu']:.2f}" for name, n in nets["networks"].items()))
     boot = r["train_steps"]["bootstrap"]
     lines.append(f"bootstrapped step {boot['seconds_per_step'] * 1e3:.0f} ms = {boot['step_over_networks']:.2f}x "
-                 f"its networks' {boot['networks_seconds'] * 1e3:.0f} ms")
+                 f"its networks' {boot['networks_seconds'] * 1e3:.0f} ms, timed in turns (one by one in their own "
+                 f"process: {boot['networks_alone_seconds'] * 1e3:.0f} ms)")
     vs = r["view_synthesis"]
     lines.append(f"view synthesis: fast {vs['fast_seconds'] * 1e3:.1f} ms ({vs['fast_path']}), torch path "
                  f"{vs['torch_path_seconds'] * 1e3:.1f} ms, reference {vs['reference_seconds'] * 1e3:.1f} ms per "

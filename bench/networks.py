@@ -14,7 +14,9 @@ from bss.train.bootstrap import freeze, freeze_batchnorm_statistics
 from bss.train.loop import set_cpu_allocator
 
 
-def _outputs_sum(out) -> torch.Tensor:
+def outputs_sum(out) -> torch.Tensor:
+    """A scalar of every output of a network (DispNet's disparities and masks, AdapNet++'s logits, the pose
+    vectors), whose backward runs the network's whole backward pass."""
     tensors = out.disps + out.masks if isinstance(out, DepthOutput) else out if isinstance(out, list) else [out]
     return sum(t.float().mean() for t in tensors)
 
@@ -44,7 +46,7 @@ def run() -> dict:
             net.set_dropout(False)
             freeze_batchnorm_statistics(net)  # as the bootstrapped student
         x = frames if name == "posenet" else frames.flatten(0, 1)
-        results[f"{name}_train"] = _measure(lambda: _outputs_sum(net(x)).backward())
+        results[f"{name}_train"] = _measure(lambda: outputs_sum(net(x)).backward())
         teacher = freeze(net)
         if name != "posenet":  # the pose net has no teacher
 

@@ -3,7 +3,9 @@ self-supervised-only steps, each with its FLOPs counted by torch's FlopCounterMo
 
 The networks are set up as the training stages set them up (bss.nets.to_device's memory format, the loop's
 allocator settings, the student's BatchNorm statistics frozen, frozen teachers, the loop's fused Adam), on random frames of the default size.
-Model FLOP utilisation is computed by bench/__main__.py against the matmul rate measured in the same run.
+Model FLOP utilisation is computed by bench/__main__.py against the matmul rate measured in the same run. The
+bootstrapped step is timed in turns with its own networks alone (`networks_fn`), so that their ratio, the step's
+overhead beyond its networks, is measured side by side.
 `build` (with `shape`, `widths`, `compiled`) and `step_fn` are shared with bench/gpu_check.py, which times the
 same steps on a GPU.
 """
@@ -16,7 +18,8 @@ import torch
 from torch import nn
 from torch.utils.flop_counter import FlopCounterMode
 
-from bench.common import peak_rss_mib, seconds_per_call
+from bench.common import interleaved_seconds, peak_rss_mib, seconds_per_call
+from bench.networks import outputs_sum
 from bss.config import Params, load_params
 from bss.data.classes import CLASSES
 from bss.nets import build_model, to_device
@@ -127,15 +130,38 @@ def step_fn(step: Step, runtime: Runtime) -> Callable[[], torch.Tensor]:
     return one
 
 
-def _measure(step: Step) -> dict:
+def networks_fn(step: Step) -> Callable[[], None]:
+    """What the bootstrapped `step` runs of its networks alone, as a function of nothing: each student's forward
+    and the backward of all its outputs, each frozen teacher's forward, on the step's own batch and modules."""
+    frames = step.batch["images"]
+    flat = frames.flatten(0, 1)
+
+    def one() -> None:
+        for net in step.nets.values():
+            net.zero_grad(set_to_none=True)
+        total = sum(outputs_sum(step.nets[name](frames if name == "pose" else flat)) for name in step.nets)
+        with torch.no_grad():
+            step.loss.teacher_depth(flat)
+            step.loss.teacher_seg(flat)
+        total.backward()
+
+    return one
+
+
+def _measure(step: Step, kind: str) -> dict:
     one = step_fn(step, Runtime(DEVICE))
     one()
     with FlopCounterMode(display=False) as counter:
         one()
-    seconds = seconds_per_call(one, warmup=2, repeats=15)
+    if kind == "bootstrap":  # the step beside its networks, taking turns: a slow spell hits both alike
+        times = interleaved_seconds({"step": one, "networks": networks_fn(step)}, warmup=2, repeats=15)
+        seconds, extra = times["step"], {"networks_seconds": times["networks"],
+                                         "step_over_networks": times["step"] / times["networks"]}
+    else:
+        seconds, extra = seconds_per_call(one, warmup=2, repeats=15), {}
     return {"seconds_per_step": seconds, "gflop_per_step": counter.get_total_flops() / 1e9,
             "items_per_second": step.items / seconds, "unit": step.unit, "batch": step.items,
-            "resolution": step.resolution}
+            "resolution": step.resolution, **extra}
 
 
 def run(kind: str) -> dict:
@@ -143,4 +169,4 @@ def run(kind: str) -> dict:
     threads = set_cpu_threads(workers=0)  # as the training loop does on CPU: the free cores
     set_cpu_allocator()
     step = build(kind, load_params("params.yaml"), EXPERIMENT, DEVICE)
-    return {**_measure(step), "threads": threads, "peak_rss_mib": peak_rss_mib()}
+    return {**_measure(step, kind), "threads": threads, "peak_rss_mib": peak_rss_mib()}

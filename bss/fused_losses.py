@@ -131,10 +131,12 @@ def semantic_consistency(probs: list[torch.Tensor], coords: torch.Tensor, weight
                          inv_count: torch.Tensor, scale: float, target_frames: tuple[int, ...],
                          source_frames: tuple[int, ...], torch_path: Callable[..., torch.Tensor]) -> torch.Tensor:
     """sum over pairs q, scales s and pixels of weight * inv_count * scale * sum over classes of
-    |P_source(p') - P_target(p)|, P_source sampled bilinearly at `coords` (zeros outside the frame).
+    |P_source(p') - P_target(p)|, P_source sampled bilinearly at `coords` (zeros outside the frame), each P first
+    upsampled bilinearly to the coordinates' (H, W) where it is smaller (bss.losses.upsampled).
 
     Args:
-        probs: S tensors (B, F, C, H, W), the softmax of every frame at each scale (the only inputs with a gradient).
+        probs: S tensors (B, F, C, Hs, Ws), Hs <= H and Ws <= W, the softmax of every frame at each scale (the only
+            inputs with a gradient).
         coords: (B*Q, S, H, W, 2) pixel coordinates (x, y) in each pair's source frame (no gradient).
         weight: (B*Q, S, H, W) O * V (no gradient); inv_count: (B*Q, S) 1 / max(|V|, 1).
         scale: factor on the sum (1 / batch size).

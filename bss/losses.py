@@ -142,7 +142,7 @@ def _semantic_consistency_torch(probs: torch.Tensor, coords: torch.Tensor, weigh
     """L_sc summed over pairs, scales and pixels, times `scale`, in torch ops: the path of
     :func:`bss.fused_losses.semantic_consistency` where its kernel does not run (its docstring has the shapes)."""
     n, s, h, w, _ = coords.shape
-    stacked = torch.stack(probs, dim=2)  # (B, F, S, C, H, W)
+    stacked = torch.stack([upsampled(p, (h, w)) for p in probs], dim=2)  # (B, F, S, C, H, W)
     pick = lambda frames: _select_frames(stacked, frames).flatten(0, 2)  # noqa: E731  (B*Q*S, C, H, W)
     warped = bilinear_sample(pick(source_frames), coords.flatten(0, 1))
     error = (warped - pick(target_frames)).abs().sum(dim=1).view(n, s, h, w)
@@ -279,39 +279,43 @@ def _scale_intrinsics_to(K: torch.Tensor, full: tuple[int, int], size: tuple[int
     return scale_intrinsics(K, size[1] / full[1], size[0] / full[0])
 
 
-def view_synthesis_terms(batch: SnippetTerms, at_input_resolution: bool = True) -> dict[str, torch.Tensor]:
+def view_synthesis_terms(batch: SnippetTerms, at_input_resolution: bool = True,
+                         diagnostics: bool = False) -> dict[str, torch.Tensor]:
     """Consistency losses (eqs. 2-4) summed over depth scales and the 4 directed pairs, each pair's value being
     its batch mean; at the input resolution or at each scale's own size (module docstring). L_sc only at
-    scales that have segmentation (and only when probs is given).
+    scales that have segmentation (and only when probs is given). With `diagnostics`, also the untrained
+    :data:`RECON_TERMS` of the finest scale, from the warp the losses made (:func:`reconstruction_errors` is their
+    definition).
 
     Returns:
-        {"photometric", "ssim"[, "semantic_consistency"]} -> scalar.
+        {"photometric", "ssim"[, "semantic_consistency"][, "recon_error", "recon_identity"]} -> scalar.
     """
     full = tuple(batch.images.shape[-2:])
     t_pairs = _pair_transforms(batch.poses)
     probs_at = {} if batch.probs is None else {tuple(p.shape[-2:]): p for p in batch.probs}
     if at_input_resolution:
-        # Every scale's inverse depth, mask and softmax upsampled to the input resolution, scales on axis 2.
+        # Every scale's inverse depth and mask upsampled to the input resolution, scales on axis 2 (the softmax is
+        # upsampled inside semantic_consistency, fused with L_sc on CPU).
         seg_scales = [s for s, d in enumerate(batch.disp) if tuple(d.shape[-2:]) in probs_at]
         return _consistency_terms(batch.images, batch.K, torch.cat([upsampled(d, full) for d in batch.disp], dim=2),
                                   torch.cat([upsampled(m, full) for m in batch.mask], dim=2), t_pairs,
-                                  [upsampled(probs_at[tuple(batch.disp[s].shape[-2:])], full) for s in seg_scales],
-                                  seg_scales)
+                                  [probs_at[tuple(batch.disp[s].shape[-2:])] for s in seg_scales], seg_scales,
+                                  diagnostics)
     # At each scale's own size (SfMLearner, vid2depth): the frames area-downsampled, the intrinsics scaled.
     totals: dict[str, torch.Tensor] = {}
-    for disp, mask in zip(batch.disp, batch.mask):
+    for s, (disp, mask) in enumerate(zip(batch.disp, batch.mask)):
         size = tuple(disp.shape[-2:])
         probs = [probs_at[size]] if size in probs_at else []
         terms = _consistency_terms(batch.images_at(size), _scale_intrinsics_to(batch.K, full, size), disp, mask,
-                                   t_pairs, probs, [0] if probs else [])
+                                   t_pairs, probs, [0] if probs else [], diagnostics and s == 0)
         for name, value in terms.items():
             totals[name] = totals[name] + value if name in totals else value
     return totals
 
 
 def _consistency_terms(images: torch.Tensor, K: torch.Tensor, disp: torch.Tensor, mask: torch.Tensor,
-                       t_pairs: torch.Tensor, probs: list[torch.Tensor], seg_scales: list[int]
-                       ) -> dict[str, torch.Tensor]:
+                       t_pairs: torch.Tensor, probs: list[torch.Tensor], seg_scales: list[int],
+                       diagnostics: bool = False) -> dict[str, torch.Tensor]:
     """Eqs. 2-4 for S depth maps per frame at the frames' resolution, summed over the S maps and the 4 directed
     pairs, each pair's value being its batch mean.
 
@@ -322,7 +326,9 @@ def _consistency_terms(images: torch.Tensor, K: torch.Tensor, disp: torch.Tensor
     Args:
         images: (B, 3, 3, H, W) frames; K: (B, 3, 3) at (H, W); t_pairs: (B*4, 4, 4) T_{t->t'} of the pairs.
         disp, mask: (B, 3, S, H, W) inverse depth and outlier mask of every frame, S maps.
-        probs: softmax (B, 3, C, H, W) of the maps listed in `seg_scales` (indices into S), or [] (no L_sc).
+        probs: softmax (B, 3, C, Hs, Ws) of the maps listed in `seg_scales` (indices into S), each at (H, W) or
+            smaller (upsampled bilinearly to it inside L_sc), or [] (no L_sc).
+        diagnostics: also the :data:`RECON_TERMS` of map 0 (no gradient).
     """
     b, _, n_maps, h, w = disp.shape
     pairs = b * NUM_PAIRS
@@ -338,6 +344,9 @@ def _consistency_terms(images: torch.Tensor, K: torch.Tensor, disp: torch.Tensor
     pho, ssim_ = photometric_ssim(warped, _targets(images).flatten(0, 1), weight, inv_count, 1.0 / b,
                                   _photometric_ssim_torch)
     terms = {"photometric": pho, "ssim": ssim_}
+    if diagnostics:
+        terms.update(_recon_terms(warped[:, :, 0].detach(), _targets(images).flatten(0, 1),
+                                  _sources(images).flatten(0, 1), valid[:, :1]))
     if seg_scales:
         # Detached geometry and mask: L_sc trains the segmentation network only (paper §III-C).
         rows = _index(tuple(seg_scales), coords.device)
@@ -373,27 +382,28 @@ def prior_terms(batch: SnippetTerms) -> dict[str, torch.Tensor]:
     return {name: NUM_FRAMES * value for name, value in terms.items()}
 
 
-def snippet_loss(batch: SnippetTerms, weights: Any,
-                 at_input_resolution: bool = True) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+def snippet_loss(batch: SnippetTerms, weights: Any, at_input_resolution: bool = True,
+                 diagnostics: bool = False) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """The total of §III-D: L = sum_s sum_t [L^s_prior,t + sum_{t' in n(t)} L^s_{t->t'}].
 
     Args:
         batch: the snippets' network outputs (:class:`SnippetTerms`).
         weights: any object with float attributes named as :data:`TERM_NAMES` (bss.config.LossWeights).
         at_input_resolution: where eqs. 2-4 of each scale run (:func:`view_synthesis_terms`).
+        diagnostics: also return the untrained :data:`RECON_TERMS` (:func:`view_synthesis_terms`).
     Returns:
         total: scalar, sum of weight * term.
         terms: unweighted scalars keyed by :data:`TERM_NAMES`, each summed over scales and frames / directed
-            pairs (see :func:`view_synthesis_terms`, :func:`prior_terms`). Terms whose inputs are None
-            (probs, teacher_disp, teacher_probs) are absent, not zero.
+            pairs (see :func:`view_synthesis_terms`, :func:`prior_terms`), then the RECON_TERMS if asked for. Terms
+            whose inputs are None (probs, teacher_disp, teacher_probs) are absent, not zero.
     """
     missing = [name for name in TERM_NAMES if not hasattr(weights, name)]
     if missing:
         raise ValueError(f"weights: missing attribute(s) {missing}; expected all of {list(TERM_NAMES)}")
-    found = {**view_synthesis_terms(batch, at_input_resolution), **prior_terms(batch)}
+    found = {**view_synthesis_terms(batch, at_input_resolution, diagnostics), **prior_terms(batch)}
     terms = {name: found[name] for name in TERM_NAMES if name in found}
     total = sum(float(getattr(weights, name)) * value for name, value in terms.items())
-    return total, terms
+    return total, {**terms, **{name: found[name] for name in RECON_TERMS if name in found}}
 
 
 RECON_TERMS = ("recon_error", "recon_identity")  # logged beside the losses, not trained
@@ -408,12 +418,20 @@ def reconstruction_errors(images: torch.Tensor, disp: torch.Tensor, poses: torch
     these two numbers show whether the warp itself explains the frames: `recon_error` = mean |I_t - I_t'->t|
     over valid pixels (V only, no O), `recon_identity` = mean |I_t - I_t'| (the zero-motion warp), both in
     [0, 1] intensity units, averaged over pairs and colour channels. A warp that learned must be below identity.
+    The definition: training takes the same numbers from the warp its losses made (view_synthesis_terms'
+    `diagnostics`), which tests hold to this function.
 
     images: (B, 3, 3, H, W); disp: (B, 3, 1, H, W) finest-scale inverse depth; poses: (B, 2, 6); K: (B, 3, 3).
     """
     target, source = _targets(images).flatten(0, 1), _sources(images).flatten(0, 1)  # (B*4, 3, H, W)
     depth_t = _targets(1.0 / disp).flatten(0, 1)
     warped, valid = inverse_warp(source, depth_t, _pair_transforms(poses), K.repeat_interleave(4, 0))
+    return _recon_terms(warped, target, source, valid)
+
+
+def _recon_terms(warped: torch.Tensor, target: torch.Tensor, source: torch.Tensor,
+                 valid: torch.Tensor) -> dict[str, torch.Tensor]:
+    """:data:`RECON_TERMS` of P pairs: warped, target, source (P, 3, H, W), valid (P, 1, H, W)."""
     error = ((warped - target).abs().mean(dim=1, keepdim=True) * valid).sum(dim=(1, 2, 3))
     return dict(zip(RECON_TERMS, ((error / valid.sum(dim=(1, 2, 3)).clamp_min(1.0)).mean(),
                                   (source - target).abs().mean())))

@@ -25,11 +25,13 @@ def pixel_inputs(pairs=3, channels=3, maps=2, h=6, w=9, seed=0, dtype=torch.floa
     return warped.requires_grad_(), target, weight.requires_grad_(), inv_count
 
 
-def semantic_inputs(b=2, classes=4, maps=2, h=6, w=9, seed=0, dtype=torch.float64):
-    """Softmax maps; coordinates inside, partly outside (within a pixel of the border), wholly outside and behind
-    the camera (the _OUTSIDE value of bss.geometry.transfer), some exactly on pixel centres; weights with zeros."""
+def semantic_inputs(b=2, classes=4, maps=2, h=6, w=9, seed=0, dtype=torch.float64, sizes=None):
+    """Softmax maps, at (h, w) or at `sizes` (one (h_s, w_s) per map, to be upsampled); coordinates inside, partly
+    outside (within a pixel of the border), wholly outside and behind the camera (the _OUTSIDE value of
+    bss.geometry.transfer), some exactly on pixel centres; weights with zeros."""
     g = torch.Generator().manual_seed(seed)
-    probs = [torch.rand(b, 3, classes, h, w, generator=g, dtype=dtype).softmax(2).requires_grad_() for _ in range(maps)]
+    sizes = sizes or [(h, w)] * maps
+    probs = [torch.rand(b, 3, classes, *size, generator=g, dtype=dtype).softmax(2).requires_grad_() for size in sizes]
     n = b * len(_TARGET_FRAMES)
     x = torch.rand(n, maps, h, w, generator=g, dtype=dtype) * (w + 1) - 1.0  # [-1, w]: some corners outside
     y = torch.rand(n, maps, h, w, generator=g, dtype=dtype) * (h + 1) - 1.0
@@ -74,7 +76,12 @@ def test_photometric_ssim_kernel_passes_gradcheck():
                                     (warped, weight), eps=1e-6, atol=1e-8)
 
 
-@pytest.mark.parametrize("shape", [dict(), dict(b=1, classes=2, maps=1, h=2, w=3)])
+@pytest.mark.parametrize("shape", [
+    dict(), dict(b=1, classes=2, maps=1, h=2, w=3),
+    # coarse maps upsampled inside the kernel: the default's x4 and x8, uneven ratios, a single row and column
+    dict(classes=5, maps=3, h=16, w=24, sizes=[(16, 24), (4, 6), (2, 3)]),
+    dict(maps=3, sizes=[(4, 5), (1, 9), (6, 1)]),
+])
 def test_semantic_kernel_equals_the_torch_path_in_value_and_gradient(shape):
     probs, coords, weight, inv_count = semantic_inputs(**shape)
     got = kernel_semantic(probs, coords, weight, inv_count)
@@ -86,7 +93,7 @@ def test_semantic_kernel_equals_the_torch_path_in_value_and_gradient(shape):
 
 
 def test_semantic_kernel_passes_gradcheck():
-    probs, coords, weight, inv_count = semantic_inputs(b=1, classes=3, maps=2, h=4, w=5, seed=2)
+    probs, coords, weight, inv_count = semantic_inputs(b=1, classes=3, maps=2, h=4, w=5, seed=2, sizes=[(4, 5), (2, 3)])
     assert torch.autograd.gradcheck(lambda *p: kernel_semantic(list(p), coords, weight, inv_count), tuple(probs),
                                     eps=1e-6, atol=1e-8)
 
@@ -100,7 +107,8 @@ def test_kernels_give_the_same_bits_at_1_and_2_threads():
             warped, target, weight, inv_count = pixel_inputs(pairs=8, maps=4, h=16, w=24, dtype=torch.float32)
             losses = kernel_photometric_ssim(warped, target, weight, inv_count, 0.25)
             pixel_grads = torch.autograd.grad(losses[0] + 0.7 * losses[1], (warped, weight))
-            probs, coords, sweight, sinv = semantic_inputs(b=4, maps=3, h=16, w=24, dtype=torch.float32)
+            probs, coords, sweight, sinv = semantic_inputs(b=4, maps=3, h=16, w=24, dtype=torch.float32,
+                                                           sizes=[(16, 24), (4, 6), (2, 3)])
             sc = kernel_semantic(probs, coords, sweight, sinv)
             results.append([*losses, *pixel_grads, sc, *torch.autograd.grad(sc, probs)])
     finally:

@@ -7,7 +7,7 @@ import torch
 from bss.fused_losses import ENV_SWITCH
 
 from bench.reference_view_synthesis import reference_view_synthesis
-from bss.losses import view_synthesis_terms
+from bss.losses import RECON_TERMS, reconstruction_errors, view_synthesis_terms
 
 
 @pytest.fixture(params=["kernels", "torch"])
@@ -56,3 +56,17 @@ def test_the_two_resolutions_differ_and_agree_where_every_scale_is_the_input(sni
                          probs=[p for p in terms.probs if p.shape[-2:] == terms.disp[0].shape[-2:]])
     for name, value in view_synthesis_terms(finest, True).items():
         torch.testing.assert_close(value, view_synthesis_terms(finest, False)[name])
+
+
+@pytest.mark.parametrize("at_input_resolution", [True, False])
+def test_the_diagnostics_from_the_losses_warp_equal_reconstruction_errors(snippet, at_input_resolution, loss_path):
+    terms = snippet(batch=2, seed=7, grad=True)
+    with_diagnostics = view_synthesis_terms(terms, at_input_resolution, diagnostics=True)
+    without = view_synthesis_terms(terms, at_input_resolution)
+    want = reconstruction_errors(terms.images, terms.disp[0].detach(), terms.poses.detach(), terms.K)
+    assert sorted(with_diagnostics) == sorted([*without, *RECON_TERMS])
+    for name in RECON_TERMS:
+        assert not with_diagnostics[name].requires_grad  # logged, never trained
+        torch.testing.assert_close(with_diagnostics[name], want[name], rtol=1e-10, atol=1e-12)
+    for name, value in without.items():  # asking for them changes no loss
+        assert torch.equal(with_diagnostics[name], value)

@@ -99,6 +99,42 @@ T sign(T v) {
   return T((v > T(0)) - (v < T(0)));  // 0 at 0, as torch's abs backward
 }
 
+// The per-pixel part of L_pho and L_SSIM for one plane of n pixels, from the 3x3 box sums of x, y, x^2, y^2 and xy:
+// each loss's term into lp, ls (summed by the caller in order, in double), the weight gradients added into gw_p,
+// gw_s, and the gradients in y: gy_p of L_pho, ga, gb, gc of -m SSIM in (mu_y, E[y^2], E[xy]) (the box filter's
+// adjoint is applied by the caller). A function of its own so that its arrays are __restrict: no loop-carried sum
+// and no possible overlap, so the compiler vectorises the loop without reordering any addition (inline, GCC gave
+// up on the alias checks of 16 arrays and ran it scalar).
+template <typename T>
+void ssim_pixels(int64_t n, const T* __restrict x, const T* __restrict y, const T* __restrict w, T m_scale,
+                 const T* __restrict sx, const T* __restrict sy, const T* __restrict sxx, const T* __restrict syy,
+                 const T* __restrict sxy, T* __restrict lp, T* __restrict ls, T* __restrict gw_p, T* __restrict gw_s,
+                 T* __restrict gy_p, T* __restrict ga, T* __restrict gb, T* __restrict gc) {
+  const T c1 = T(kC1), c2 = T(kC2), ninth = T(1) / T(9);
+  for (int64_t k = 0; k < n; ++k) {
+    const T mx = sx[k] * ninth, my = sy[k] * ninth;
+    const T n1 = T(2) * mx * my + c1;
+    const T n2 = T(2) * (sxy[k] * ninth - mx * my) + c2;
+    const T d1 = mx * mx + my * my + c1;
+    const T d2 = (sxx[k] * ninth - mx * mx) + (syy[k] * ninth - my * my) + c2;
+    const T inv_d = T(1) / (d1 * d2);
+    const T ssim = n1 * n2 * inv_d;
+    const T diff = y[k] - x[k];
+    const T m = w[k] * m_scale;
+    const T abs_diff = diff < T(0) ? -diff : diff;
+    lp[k] = m * abs_diff;
+    ls[k] = m * (T(1) - ssim);
+    gw_p[k] += abs_diff * m_scale;
+    gw_s[k] += (T(1) - ssim) * m_scale;
+    gy_p[k] = sign(diff) * m;
+    // d(-m SSIM) / d(mu_y, E[y^2], E[xy]) of this window; mu = box_sum / 9 is applied in the caller's adjoint.
+    // 1/d1 = d2 inv_d and 1/d2 = d1 inv_d: one division per pixel instead of four.
+    ga[k] = -m * (T(2) * mx * (n2 - n1) * inv_d - T(2) * my * ssim * (d2 * inv_d - d1 * inv_d));
+    gb[k] = m * ssim * (d1 * inv_d);
+    gc[k] = -m * (T(2) * n1 * inv_d);
+  }
+}
+
 // L_pho and L_SSIM. warped (P, C, S, H, W): S warps of pair p's source; target (P, C, H, W); weight (P, S, H, W)
 // = O * V; inv_count (P, S) = 1 / max(|V|, 1); scale = 1 / B. Per pixel, with m = weight * inv_count * scale / C:
 //   L_pho = sum m * |y - x|,   L_SSIM = sum m * (1 - SSIM(x, y)),
@@ -120,74 +156,64 @@ std::vector<at::Tensor> photometric_ssim_impl(const at::Tensor& warped, const at
     pho_w = at::empty_like(weight), ssim_w = at::empty_like(weight);
   }
   std::vector<double> sums(2 * P * S, 0.0);  // per (pair, scale): L_pho, L_SSIM
-  const T c1 = T(kC1), c2 = T(kC2), ninth = T(1) / T(9);
-  at::parallel_for(0, P * S, 1, [&](int64_t begin, int64_t end) {
+  const T ninth = T(1) / T(9);
+  // One work unit per pair: the target's padded plane and its box sums are computed once per channel and serve all
+  // S warps of it; each (pair, scale)'s sums and weight gradients still add over channels in order.
+  at::parallel_for(0, P, 1, [&](int64_t begin, int64_t end) {
     std::vector<T> xp(HWp), yp(HWp), tmp(HWp), rows((H + 2) * W);
     std::vector<T> sx(HW), sy(HW), sxx(HW), syy(HW), sxy(HW), lp(HW), ls(HW), ga(HW), gb(HW), gc(HW);
     std::vector<T> pa(HWp), pb(HWp), pc(HWp), gpad(HWp);
     // without a gradient, the gradient maps go to scratch that nothing reads
     std::vector<T> sink(need_grad ? 0 : 3 * HW);
-    for (int64_t unit = begin; unit < end; ++unit) {
-      const int64_t p = unit / S, s = unit % S;
-      const T* w = w_all + unit * HW;
-      const T m_scale = ic_all[unit] * T(scale) / T(C);  // m = w * m_scale
-      double pho = 0.0, dssim = 0.0;
-      T* gw_p = need_grad ? pho_w.data_ptr<T>() + unit * HW : sink.data();
-      T* gw_s = need_grad ? ssim_w.data_ptr<T>() + unit * HW : sink.data() + HW;
-      std::fill(gw_p, gw_p + HW, T(0));
-      std::fill(gw_s, gw_s + HW, T(0));
+    std::vector<double> pho(S), dssim(S);
+    for (int64_t p = begin; p < end; ++p) {
+      std::fill(pho.begin(), pho.end(), 0.0);
+      std::fill(dssim.begin(), dssim.end(), 0.0);
+      if (need_grad) {
+        std::fill(pho_w.data_ptr<T>() + p * S * HW, pho_w.data_ptr<T>() + (p + 1) * S * HW, T(0));
+        std::fill(ssim_w.data_ptr<T>() + p * S * HW, ssim_w.data_ptr<T>() + (p + 1) * S * HW, T(0));
+      }
       for (int64_t c = 0; c < C; ++c) {
         const T* x = x_all + (p * C + c) * HW;
-        const T* y = y_all + ((p * C + c) * S + s) * HW;
-        const int64_t plane = ((p * C + c) * S + s) * HW;
-        T* gy_p = need_grad ? pho_y.data_ptr<T>() + plane : sink.data() + 2 * HW;
         pad_reflect(x, xp.data(), H, W);
-        pad_reflect(y, yp.data(), H, W);
         box_sum(xp.data(), sx.data(), rows.data(), H, W);
-        box_sum(yp.data(), sy.data(), rows.data(), H, W);
         for (int64_t k = 0; k < HWp; ++k) tmp[k] = xp[k] * xp[k];
         box_sum(tmp.data(), sxx.data(), rows.data(), H, W);
-        for (int64_t k = 0; k < HWp; ++k) tmp[k] = yp[k] * yp[k];
-        box_sum(tmp.data(), syy.data(), rows.data(), H, W);
-        for (int64_t k = 0; k < HWp; ++k) tmp[k] = xp[k] * yp[k];
-        box_sum(tmp.data(), sxy.data(), rows.data(), H, W);
-        // Per pixel: the two losses' terms into lp, ls (summed below, in order, in double), and the gradients. No
-        // loop-carried sum here, so the compiler can vectorise this loop without reordering any addition.
-        for (int64_t k = 0; k < HW; ++k) {
-          const T mx = sx[k] * ninth, my = sy[k] * ninth;
-          const T n1 = T(2) * mx * my + c1;
-          const T n2 = T(2) * (sxy[k] * ninth - mx * my) + c2;
-          const T d1 = mx * mx + my * my + c1;
-          const T d2 = (sxx[k] * ninth - mx * mx) + (syy[k] * ninth - my * my) + c2;
-          const T inv_d = T(1) / (d1 * d2);
-          const T ssim = n1 * n2 * inv_d;
-          const T diff = y[k] - x[k];
-          const T m = w[k] * m_scale;
-          const T abs_diff = diff < T(0) ? -diff : diff;
-          lp[k] = m * abs_diff;
-          ls[k] = m * (T(1) - ssim);
-          gw_p[k] += abs_diff * m_scale;
-          gw_s[k] += (T(1) - ssim) * m_scale;
-          gy_p[k] = sign(diff) * m;
-          // d(-m SSIM) / d(mu_y, E[y^2], E[xy]) of this window; mu = box_sum / 9 is applied in the adjoint below.
-          // 1/d1 = d2 inv_d and 1/d2 = d1 inv_d: one division per pixel instead of four.
-          ga[k] = -m * (T(2) * mx * (n2 - n1) * inv_d - T(2) * my * ssim * (d2 * inv_d - d1 * inv_d));
-          gb[k] = m * ssim * (d1 * inv_d);
-          gc[k] = -m * (T(2) * n1 * inv_d);
+        for (int64_t s = 0; s < S; ++s) {
+          const int64_t unit = p * S + s;
+          const T* w = w_all + unit * HW;
+          const T m_scale = ic_all[unit] * T(scale) / T(C);  // m = w * m_scale
+          T* gw_p = need_grad ? pho_w.data_ptr<T>() + unit * HW : sink.data();
+          T* gw_s = need_grad ? ssim_w.data_ptr<T>() + unit * HW : sink.data() + HW;
+          const T* y = y_all + ((p * C + c) * S + s) * HW;
+          const int64_t plane = ((p * C + c) * S + s) * HW;
+          T* gy_p = need_grad ? pho_y.data_ptr<T>() + plane : sink.data() + 2 * HW;
+          pad_reflect(y, yp.data(), H, W);
+          box_sum(yp.data(), sy.data(), rows.data(), H, W);
+          for (int64_t k = 0; k < HWp; ++k) tmp[k] = yp[k] * yp[k];
+          box_sum(tmp.data(), syy.data(), rows.data(), H, W);
+          for (int64_t k = 0; k < HWp; ++k) tmp[k] = xp[k] * yp[k];
+          box_sum(tmp.data(), sxy.data(), rows.data(), H, W);
+          ssim_pixels(HW, x, y, w, m_scale, sx.data(), sy.data(), sxx.data(), syy.data(), sxy.data(), lp.data(),
+                      ls.data(), gw_p, gw_s, gy_p, ga.data(), gb.data(), gc.data());
+          double plane_pho = pho[s], plane_dssim = dssim[s];  // in registers: pho and dssim may alias
+          for (int64_t k = 0; k < HW; ++k) {
+            plane_pho += double(lp[k]);
+            plane_dssim += double(ls[k]);
+          }
+          pho[s] = plane_pho, dssim[s] = plane_dssim;
+          if (!need_grad) continue;
+          box_sum_adjoint(ga.data(), pa.data(), rows.data(), H, W);
+          box_sum_adjoint(gb.data(), pb.data(), rows.data(), H, W);
+          box_sum_adjoint(gc.data(), pc.data(), rows.data(), H, W);
+          for (int64_t k = 0; k < HWp; ++k) gpad[k] = (pa[k] + T(2) * yp[k] * pb[k] + xp[k] * pc[k]) * ninth;
+          fold_reflect(gpad.data(), ssim_y.data_ptr<T>() + plane, H, W);
         }
-        for (int64_t k = 0; k < HW; ++k) {
-          pho += double(lp[k]);
-          dssim += double(ls[k]);
-        }
-        if (!need_grad) continue;
-        box_sum_adjoint(ga.data(), pa.data(), rows.data(), H, W);
-        box_sum_adjoint(gb.data(), pb.data(), rows.data(), H, W);
-        box_sum_adjoint(gc.data(), pc.data(), rows.data(), H, W);
-        for (int64_t k = 0; k < HWp; ++k) gpad[k] = (pa[k] + T(2) * yp[k] * pb[k] + xp[k] * pc[k]) * ninth;
-        fold_reflect(gpad.data(), ssim_y.data_ptr<T>() + plane, H, W);
       }
-      sums[2 * unit] = pho;
-      sums[2 * unit + 1] = dssim;
+      for (int64_t s = 0; s < S; ++s) {
+        sums[2 * (p * S + s)] = pho[s];
+        sums[2 * (p * S + s) + 1] = dssim[s];
+      }
     }
   });
   double pho = 0.0, dssim = 0.0;
@@ -223,18 +249,99 @@ std::vector<at::Tensor> photometric_ssim(const at::Tensor& warped, const at::Ten
   });
 }
 
+// dst[c * dc + k * dk] = src[c * sc + k * sk] for c < C, k < K, in blocks of 16 k: each block touches one
+// cache line per c on the planar side instead of one per element (the strided loop was a fifth of L_sc's time).
+template <typename T>
+void transpose_blocked(const T* src, T* dst, int64_t C, int64_t K, int64_t sc, int64_t sk, int64_t dc, int64_t dk) {
+  constexpr int64_t kBlock = 16;
+  for (int64_t k0 = 0; k0 < K; k0 += kBlock) {
+    const int64_t k1 = std::min(K, k0 + kBlock);
+    for (int64_t c = 0; c < C; ++c) {
+      for (int64_t k = k0; k < k1; ++k) dst[c * dc + k * dk] = src[c * sc + k * sk];
+    }
+  }
+}
+
+// Bilinear upsampling from n_in to n_out samples along one axis, as torch's interpolate(mode="bilinear",
+// align_corners=False): output i reads inputs i0 and i1 with weights 1 - l and l, at the source coordinate
+// (i + 0.5) n_in / n_out - 0.5 clamped at 0.
+template <typename T>
+struct LinearTaps {
+  std::vector<int64_t> i0, i1;
+  std::vector<T> l;
+  LinearTaps(int64_t n_in, int64_t n_out) : i0(n_out), i1(n_out), l(n_out) {
+    const T ratio = n_out > 0 ? T(n_in) / T(n_out) : T(0);
+    for (int64_t i = 0; i < n_out; ++i) {
+      const T src = std::max(T(0), (T(i) + T(0.5)) * ratio - T(0.5));
+      i0[i] = std::min(int64_t(src), n_in - 1);
+      i1[i] = std::min(i0[i] + 1, n_in - 1);
+      l[i] = src - T(i0[i]);
+    }
+  }
+};
+
+// dst (H*W, Cp) = the C planes src (C, h, w) upsampled bilinearly to (H, W), pixel-major (padding classes untouched).
+template <typename T>
+void upsample_to_pixel_major(const T* src, T* dst, int64_t C, int64_t h, int64_t w, int64_t H, int64_t W,
+                             int64_t Cp, const LinearTaps<T>& ty, const LinearTaps<T>& tx) {
+  for (int64_t i = 0; i < H; ++i) {
+    const T ly = ty.l[i], hy = T(1) - ly;
+    const int64_t r0 = ty.i0[i] * w, r1 = ty.i1[i] * w;
+    for (int64_t j = 0; j < W; ++j) {
+      const T lx = tx.l[j], hx = T(1) - lx;
+      const int64_t c0 = tx.i0[j], c1 = tx.i1[j];
+      T* out = dst + (i * W + j) * Cp;
+      for (int64_t c = 0; c < C; ++c) {
+        const T* plane = src + c * h * w;
+        out[c] = hy * (hx * plane[r0 + c0] + lx * plane[r0 + c1]) + ly * (hx * plane[r1 + c0] + lx * plane[r1 + c1]);
+      }
+    }
+  }
+}
+
+// The adjoint of upsample_to_pixel_major: dst (C, h, w) = the gradient g (H*W, Cp) folded back onto the coarse planes.
+template <typename T>
+void upsample_adjoint(const T* g, T* dst, int64_t C, int64_t h, int64_t w, int64_t H, int64_t W, int64_t Cp,
+                      const LinearTaps<T>& ty, const LinearTaps<T>& tx) {
+  std::fill(dst, dst + C * h * w, T(0));
+  for (int64_t i = 0; i < H; ++i) {
+    const T ly = ty.l[i], hy = T(1) - ly;
+    const int64_t r0 = ty.i0[i] * w, r1 = ty.i1[i] * w;
+    for (int64_t j = 0; j < W; ++j) {
+      const T lx = tx.l[j], hx = T(1) - lx;
+      const int64_t c0 = tx.i0[j], c1 = tx.i1[j];
+      const T* gk = g + (i * W + j) * Cp;
+      for (int64_t c = 0; c < C; ++c) {
+        T* plane = dst + c * h * w;
+        const T top = hy * gk[c], bottom = ly * gk[c];
+        plane[r0 + c0] += hx * top;
+        plane[r0 + c1] += lx * top;
+        plane[r1 + c0] += hx * bottom;
+        plane[r1 + c1] += lx * bottom;
+      }
+    }
+  }
+}
+
 // L_sc: the sum over the Q directed pairs of each snippet, S' scales and pixels of m * sum_c |P_t'(p')_c - P_t(p)_c|,
 // m = weight * inv_count * scale, P_t'(p') sampled bilinearly at pixel p' (grid_sample's align_corners=True, zeros
-// outside). probs: S' tensors (B, F, C, H, W), one per scale; coords (B*Q, S', H, W, 2) pixel (x, y) in the source;
-// weight (B*Q, S', H, W); inv_count (B*Q, S'); targets, sources: the pairs' frames. With need_grad, also
-// dL_sc / d probs. One work unit per (snippet, scale): its pairs run in order and write only its own planes.
+// outside). probs: S' tensors (B, F, C, h_s, w_s), one per scale, each at (H, W) or smaller (then upsampled
+// bilinearly to (H, W) first, align_corners=False, as bss.losses.upsampled); coords (B*Q, S', H, W, 2) pixel (x, y)
+// in the source; weight (B*Q, S', H, W); inv_count (B*Q, S'); targets, sources: the pairs' frames. With need_grad,
+// also dL_sc / d probs, at each tensor's own size. One work unit per (snippet, scale): its pairs run in order and
+// write only its own planes.
+//
+// A unit's frames go to pixel-major (H*W, C) scratch first (transposed, or upsampled straight into it), so that a
+// pixel's C classes at each bilinear corner are contiguous and the loops over classes vectorise; the planar layout
+// read C planes and scattered into C more per corner (3.4x slower at 11 classes, one thread). Upsampling here
+// instead of in torch saves the full-size copies of the coarse maps and torch's slow upsampling backward.
 template <typename T>
 std::vector<at::Tensor> semantic_impl(const std::vector<at::Tensor>& probs, const at::Tensor& coords,
                                       const at::Tensor& weight, const at::Tensor& inv_count, double scale,
                                       const std::vector<int64_t>& targets, const std::vector<int64_t>& sources,
                                       bool need_grad) {
   const int64_t S = int64_t(probs.size()), B = probs[0].size(0), F = probs[0].size(1), C = probs[0].size(2),
-                H = probs[0].size(3), W = probs[0].size(4), Q = int64_t(targets.size()), HW = H * W;
+                H = coords.size(2), W = coords.size(3), Q = int64_t(targets.size()), HW = H * W;
   const T* xy_all = coords.data_ptr<T>();
   const T* w_all = weight.data_ptr<T>();
   const T* ic_all = inv_count.data_ptr<T>();
@@ -244,21 +351,35 @@ std::vector<at::Tensor> semantic_impl(const std::vector<at::Tensor>& probs, cons
   }
   std::vector<double> sums(B * S, 0.0);
   at::parallel_for(0, B * S, 1, [&](int64_t begin, int64_t end) {
+    // Cp: C rounded up to 4, so that every class loop is whole SIMD vectors; the padding classes stay 0 and
+    // contribute nothing (they are left out of the error sum and never copied out)
+    const int64_t Cp = (C + 3) / 4 * 4;
+    std::vector<T> frames(F * HW * Cp, T(0)), g_frames(need_grad ? F * HW * Cp : 0), diff(Cp);
+    T* __restrict d = diff.data();
     for (int64_t unit = begin; unit < end; ++unit) {
       const int64_t b = unit / S, s = unit % S;
-      const T* frames = probs[s].data_ptr<T>() + b * F * C * HW;  // plane c of frame f at (f * C + c) * HW
-      T* g_frames = need_grad ? grads[s].data_ptr<T>() + b * F * C * HW : nullptr;
-      if (need_grad) std::fill(g_frames, g_frames + F * C * HW, T(0));
+      const int64_t h = probs[s].size(3), w = probs[s].size(4), hw = h * w;
+      const bool coarse = h != H || w != W;
+      const LinearTaps<T> ty(h, coarse ? H : 0), tx(w, coarse ? W : 0);
+      const T* planes = probs[s].data_ptr<T>() + b * F * C * hw;  // plane c of frame f at (f * C + c) * hw
+      for (int64_t f = 0; f < F; ++f) {
+        if (coarse) {
+          upsample_to_pixel_major(planes + f * C * hw, frames.data() + f * HW * Cp, C, h, w, H, W, Cp, ty, tx);
+        } else {
+          transpose_blocked(planes + f * C * HW, frames.data() + f * HW * Cp, C, HW, HW, 1, 1, Cp);
+        }
+      }
+      if (need_grad) std::fill(g_frames.begin(), g_frames.end(), T(0));
       double total = 0.0;
       for (int64_t q = 0; q < Q; ++q) {
         const int64_t pair = (b * Q + q) * S + s;  // index of (pair, scale) in coords, weight and inv_count
         const T* xy = xy_all + pair * HW * 2;
         const T* w = w_all + pair * HW;
         const T m_scale = ic_all[pair] * T(scale);
-        const T* src = frames + sources[q] * C * HW;
-        const T* tgt = frames + targets[q] * C * HW;
-        T* g_src = need_grad ? g_frames + sources[q] * C * HW : nullptr;
-        T* g_tgt = need_grad ? g_frames + targets[q] * C * HW : nullptr;
+        const T* src = frames.data() + sources[q] * HW * Cp;
+        const T* tgt = frames.data() + targets[q] * HW * Cp;
+        T* g_src = need_grad ? g_frames.data() + sources[q] * HW * Cp : nullptr;
+        T* g_tgt = need_grad ? g_frames.data() + targets[q] * HW * Cp : nullptr;
         for (int64_t k = 0; k < HW; ++k) {
           const T m = w[k] * m_scale;
           if (m == T(0)) continue;  // outside V or O = 0: no contribution and no gradient
@@ -270,30 +391,49 @@ std::vector<at::Tensor> semantic_impl(const std::vector<at::Tensor>& probs, cons
           if (fx0 >= T(-1) && fx0 <= T(W - 1) && fy0 >= T(-1) && fy0 <= T(H - 1)) {
             const int64_t x0 = int64_t(fx0), y0 = int64_t(fy0), x1 = x0 + 1, y1 = y0 + 1;
             const T ax = x - fx0, ay = y - fy0;
-            const bool l = x0 >= 0, r = x1 <= W - 1, t = y0 >= 0, d = y1 <= H - 1;
+            const bool l = x0 >= 0, r = x1 <= W - 1, t = y0 >= 0, dn = y1 <= H - 1;
             if (l && t) w00 = (T(1) - ax) * (T(1) - ay), i00 = y0 * W + x0;
             if (r && t) w01 = ax * (T(1) - ay), i01 = y0 * W + x1;
-            if (l && d) w10 = (T(1) - ax) * ay, i10 = y1 * W + x0;
-            if (r && d) w11 = ax * ay, i11 = y1 * W + x1;
+            if (l && dn) w10 = (T(1) - ax) * ay, i10 = y1 * W + x0;
+            if (r && dn) w11 = ax * ay, i11 = y1 * W + x1;
           }
-          T err = 0;
-          for (int64_t c = 0; c < C; ++c) {
-            const T* sc = src + c * HW;
-            const T diff = w00 * sc[i00] + w01 * sc[i01] + w10 * sc[i10] + w11 * sc[i11] - tgt[c * HW + k];
-            err += diff < T(0) ? -diff : diff;
-            if (!need_grad) continue;
-            const T d = sign(diff) * m;
-            T* gsc = g_src + c * HW;
-            g_tgt[c * HW + k] -= d;
-            gsc[i00] += d * w00;
-            gsc[i01] += d * w01;
-            gsc[i10] += d * w10;
-            gsc[i11] += d * w11;
+          const T* __restrict s00 = src + i00 * Cp;
+          const T* __restrict s01 = src + i01 * Cp;
+          const T* __restrict s10 = src + i10 * Cp;
+          const T* __restrict s11 = src + i11 * Cp;
+          const T* __restrict t0 = tgt + k * Cp;
+          for (int64_t c = 0; c < Cp; ++c) d[c] = w00 * s00[c] + w01 * s01[c] + w10 * s10[c] + w11 * s11[c] - t0[c];
+          T lanes[4] = {0, 0, 0, 0};  // the sum over classes in 4 lanes (padding adds 0), combined in a fixed order
+          for (int64_t c = 0; c < Cp; c += 4) {
+            for (int64_t l = 0; l < 4; ++l) lanes[l] += d[c + l] < T(0) ? -d[c + l] : d[c + l];
           }
+          const T err = (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]);
           total += double(m * err);
+          if (!need_grad) continue;
+          for (int64_t c = 0; c < Cp; ++c) d[c] = sign(d[c]) * m;
+          T* __restrict gt = g_tgt + k * Cp;
+          for (int64_t c = 0; c < Cp; ++c) gt[c] -= d[c];
+          // one corner at a time: corners that coincide (weight 0 outside the frame) add in the planar order
+          T* g00 = g_src + i00 * Cp;
+          for (int64_t c = 0; c < Cp; ++c) g00[c] += d[c] * w00;
+          T* g01 = g_src + i01 * Cp;
+          for (int64_t c = 0; c < Cp; ++c) g01[c] += d[c] * w01;
+          T* g10 = g_src + i10 * Cp;
+          for (int64_t c = 0; c < Cp; ++c) g10[c] += d[c] * w10;
+          T* g11 = g_src + i11 * Cp;
+          for (int64_t c = 0; c < Cp; ++c) g11[c] += d[c] * w11;
         }
       }
       sums[unit] = total;
+      if (!need_grad) continue;
+      T* out = grads[s].data_ptr<T>() + b * F * C * hw;
+      for (int64_t f = 0; f < F; ++f) {
+        if (coarse) {
+          upsample_adjoint(g_frames.data() + f * HW * Cp, out + f * C * hw, C, h, w, H, W, Cp, ty, tx);
+        } else {
+          transpose_blocked(g_frames.data() + f * HW * Cp, out + f * C * HW, C, HW, 1, Cp, HW, 1);
+        }
+      }
     }
   });
   double total = 0.0;
@@ -309,15 +449,17 @@ std::vector<at::Tensor> semantic_consistency(const std::vector<at::Tensor>& prob
                                              const at::Tensor& weight, const at::Tensor& inv_count, double scale,
                                              std::vector<int64_t> targets, std::vector<int64_t> sources,
                                              bool need_grad) {
-  TORCH_CHECK(!probs.empty() && probs[0].dim() == 5, "probs: expected a list of (B, F, C, H, W)");
-  const int64_t S = int64_t(probs.size()), B = probs[0].size(0), F = probs[0].size(1), H = probs[0].size(3),
-                W = probs[0].size(4), Q = int64_t(targets.size());
+  TORCH_CHECK(!probs.empty() && probs[0].dim() == 5, "probs: expected a list of (B, F, C, h, w)");
+  TORCH_CHECK(coords.dim() == 5, "coords: expected (B*Q, S, H, W, 2), got ", coords.sizes());
+  const int64_t S = int64_t(probs.size()), B = probs[0].size(0), F = probs[0].size(1), C = probs[0].size(2),
+                H = coords.size(2), W = coords.size(3), Q = int64_t(targets.size());
   for (const at::Tensor& p : probs) {
-    TORCH_CHECK(p.sizes() == probs[0].sizes(), "probs: expected every scale's shape ", probs[0].sizes(), ", got ",
-                p.sizes());
+    TORCH_CHECK(p.dim() == 5 && p.size(0) == B && p.size(1) == F && p.size(2) == C && p.size(3) >= 1 &&
+                    p.size(3) <= H && p.size(4) >= 1 && p.size(4) <= W,
+                "probs: expected every scale (", B, ", ", F, ", ", C, ", h <= ", H, ", w <= ", W, "), got ", p.sizes());
     check_cpu({&p}, coords.scalar_type());
   }
-  TORCH_CHECK(H >= 2 && W >= 2, "probs: expected H, W >= 2, got ", probs[0].sizes());
+  TORCH_CHECK(H >= 2 && W >= 2, "coords: expected H, W >= 2, got ", coords.sizes());
   TORCH_CHECK(Q > 0 && int64_t(sources.size()) == Q, "target_frames and source_frames: expected one per pair");
   for (int64_t q = 0; q < Q; ++q) {
     TORCH_CHECK(targets[q] >= 0 && targets[q] < F && sources[q] >= 0 && sources[q] < F, "pair frames out of range");

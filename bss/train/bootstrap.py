@@ -29,7 +29,7 @@ from torch import nn
 from bss.config import BootstrapConfig, LossWeights, ModelsConfig, NetConfig, PoseScheduleConfig, ScheduleConfig
 from bss.data.snippets import MANIFEST, PreparedSplit, SnippetDataset, read_manifest
 from bss.fused_losses import pixel_loss_path
-from bss.losses import SnippetTerms, reconstruction_errors, snippet_loss, view_synthesis_terms
+from bss.losses import SnippetTerms, snippet_loss, view_synthesis_terms
 from bss.nets import build_model, load_model, save_model, to_device
 from bss.train.supervised import FOCAL_KEY
 from bss.train.loop import (TrainResult, close_runtime, config_fingerprint, file_record, file_sha256, finish_state,
@@ -168,9 +168,7 @@ class BootstrapLoss:
         with in_fp32(frames.device):  # the geometry and losses in float32, as the networks' outputs are
             terms = SnippetTerms(images=frames, K=batch["K"], disp=disp, mask=mask, poses=poses,
                                  probs=probs, teacher_disp=teacher_disp, teacher_probs=teacher_probs)
-            total, values = snippet_loss(terms, self.weights, self.at_input_resolution)
-            recon = reconstruction_errors(frames, disp[0].detach(), poses.detach(), batch["K"])
-        return total, {**values, **recon}
+            return snippet_loss(terms, self.weights, self.at_input_resolution, diagnostics=True)
 
 
 @dataclass
@@ -197,10 +195,9 @@ class PoseWarmupLoss:
         poses = nets["pose"](frames)
         with in_fp32(frames.device):  # as BootstrapLoss
             terms = view_synthesis_terms(SnippetTerms(images=frames, K=batch["K"], disp=disp,
-                                                      mask=[torch.ones_like(d) for d in disp], poses=poses))
-            total = self.weights.photometric * terms["photometric"] + self.weights.ssim * terms["ssim"]
-            recon = reconstruction_errors(frames, disp[0], poses.detach(), batch["K"])
-        return total, {**terms, **recon}
+                                                      mask=[torch.ones_like(d) for d in disp], poses=poses),
+                                         diagnostics=True)
+            return self.weights.photometric * terms["photometric"] + self.weights.ssim * terms["ssim"], terms
 
 
 def freeze_batchnorm_statistics(net: nn.Module) -> None:
