@@ -37,6 +37,14 @@ test-portability: setup
 bench: setup
 	python -m bench
 
+# Training stages' wall times, start-up and compilation included, for the code of commit OLD against HEAD, taking
+# turns stage by stage on this checkout's inputs (bench/stage_walls.py -> reports/stage_walls.csv). About the time
+# of those stages in both versions: ~35 min for the default six on 2 cores.
+OLD ?= 47f8641
+.PHONY: stage-walls
+stage-walls: setup
+	python -m bench.stage_walls --old $(OLD)
+
 # What a GPU user needs to know first, in about 8 minutes on one H100 (README, "Benchmarks"): reports/gpu.json.
 # Without CUDA it says so and runs its CPU path (one step of each training kind at a small size).
 gpu-check: setup
