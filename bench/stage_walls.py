@@ -33,11 +33,16 @@ def _git(*args: str, cwd: Path = ROOT) -> str:
     return subprocess.run(["git", *args], cwd=cwd, check=True, capture_output=True, text=True).stdout.strip()
 
 
+def remove_worktree(path: Path) -> None:
+    """Remove the worktree at `path` and whatever is left of its folder."""
+    subprocess.run(["git", "worktree", "remove", "--force", str(path)], cwd=ROOT, capture_output=True)
+    shutil.rmtree(path, ignore_errors=True)
+
+
 def worktree(commit: str, path: Path) -> Path:
     """A detached worktree of `commit` at `path` (replacing one left there)."""
     if path.exists():
-        subprocess.run(["git", "worktree", "remove", "--force", str(path)], cwd=ROOT, capture_output=True)
-        shutil.rmtree(path, ignore_errors=True)
+        remove_worktree(path)
     _git("worktree", "add", "--detach", "--force", str(path), commit)
     return path
 
@@ -105,7 +110,7 @@ def main(argv: list[str] | None = None) -> None:
                          "speedup": round(seconds["old"] / seconds["new"], 3)})
     finally:
         for tree in trees.values():
-            subprocess.run(["git", "worktree", "remove", "--force", str(tree)], cwd=ROOT, capture_output=True)
+            remove_worktree(tree)
     boot = [r for r in rows if r["stage"].startswith("bootstrap_")]
     if boot:
         old, new = sum(r["old_s"] for r in boot), sum(r["new_s"] for r in boot)

@@ -339,14 +339,13 @@ def _consistency_terms(images: torch.Tensor, K: torch.Tensor, disp: torch.Tensor
     valid = valid_mask(grid, h, w).view(pairs, n_maps, h, w)
     weight = _targets(mask).flatten(0, 1) * valid
     inv_count = 1.0 / valid.sum(dim=(2, 3)).clamp_min(1.0)
-    warped = bilinear_sample(_sources(images).flatten(0, 1), grid).view(pairs, 3, n_maps, h, w)
+    source, target = _sources(images).flatten(0, 1), _targets(images).flatten(0, 1)  # (B*4, 3, H, W)
+    warped = bilinear_sample(source, grid).view(pairs, 3, n_maps, h, w)
     # Each sum over pairs, maps and pixels divided by B: the sum over maps and pairs of each pair's batch mean.
-    pho, ssim_ = photometric_ssim(warped, _targets(images).flatten(0, 1), weight, inv_count, 1.0 / b,
-                                  _photometric_ssim_torch)
+    pho, ssim_ = photometric_ssim(warped, target, weight, inv_count, 1.0 / b, _photometric_ssim_torch)
     terms = {"photometric": pho, "ssim": ssim_}
     if diagnostics:
-        terms.update(_recon_terms(warped[:, :, 0].detach(), _targets(images).flatten(0, 1),
-                                  _sources(images).flatten(0, 1), valid[:, :1]))
+        terms.update(_recon_terms(warped[:, :, 0].detach(), target, source, valid[:, :1]))
     if seg_scales:
         # Detached geometry and mask: L_sc trains the segmentation network only (paper §III-C).
         rows = _index(tuple(seg_scales), coords.device)

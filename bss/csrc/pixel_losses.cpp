@@ -280,47 +280,52 @@ struct LinearTaps {
   }
 };
 
-// dst (H*W, Cp) = the C planes src (C, h, w) upsampled bilinearly to (H, W), pixel-major (padding classes untouched).
-template <typename T>
-void upsample_to_pixel_major(const T* src, T* dst, int64_t C, int64_t h, int64_t w, int64_t H, int64_t W,
-                             int64_t Cp, const LinearTaps<T>& ty, const LinearTaps<T>& tx) {
+// fn(k, i00, i01, i10, i11, hy, ly, hx, lx) for every output pixel k = i * W + j of an upsampling from (h, w) to
+// (H, W) = (ty's, tx's outputs): its four input pixels and their row (hy = 1 - ly, ly) and column weights.
+template <typename T, typename Fn>
+void for_each_upsampled_pixel(const LinearTaps<T>& ty, const LinearTaps<T>& tx, int64_t w, Fn fn) {
+  const int64_t H = int64_t(ty.l.size()), W = int64_t(tx.l.size());
   for (int64_t i = 0; i < H; ++i) {
     const T ly = ty.l[i], hy = T(1) - ly;
     const int64_t r0 = ty.i0[i] * w, r1 = ty.i1[i] * w;
     for (int64_t j = 0; j < W; ++j) {
-      const T lx = tx.l[j], hx = T(1) - lx;
-      const int64_t c0 = tx.i0[j], c1 = tx.i1[j];
-      T* out = dst + (i * W + j) * Cp;
-      for (int64_t c = 0; c < C; ++c) {
-        const T* plane = src + c * h * w;
-        out[c] = hy * (hx * plane[r0 + c0] + lx * plane[r0 + c1]) + ly * (hx * plane[r1 + c0] + lx * plane[r1 + c1]);
-      }
+      const T lx = tx.l[j];
+      fn(i * W + j, r0 + tx.i0[j], r0 + tx.i1[j], r1 + tx.i0[j], r1 + tx.i1[j], hy, ly, T(1) - lx, lx);
     }
   }
 }
 
+// dst (H*W, Cp) = the C planes src (C, h, w) upsampled bilinearly to (H, W), pixel-major (padding classes untouched).
+template <typename T>
+void upsample_to_pixel_major(const T* src, T* dst, int64_t C, int64_t h, int64_t w, int64_t Cp,
+                             const LinearTaps<T>& ty, const LinearTaps<T>& tx) {
+  for_each_upsampled_pixel(ty, tx, w, [&](int64_t k, int64_t i00, int64_t i01, int64_t i10, int64_t i11, T hy, T ly,
+                                          T hx, T lx) {
+    T* out = dst + k * Cp;
+    for (int64_t c = 0; c < C; ++c) {
+      const T* plane = src + c * h * w;
+      out[c] = hy * (hx * plane[i00] + lx * plane[i01]) + ly * (hx * plane[i10] + lx * plane[i11]);
+    }
+  });
+}
+
 // The adjoint of upsample_to_pixel_major: dst (C, h, w) = the gradient g (H*W, Cp) folded back onto the coarse planes.
 template <typename T>
-void upsample_adjoint(const T* g, T* dst, int64_t C, int64_t h, int64_t w, int64_t H, int64_t W, int64_t Cp,
-                      const LinearTaps<T>& ty, const LinearTaps<T>& tx) {
+void upsample_adjoint(const T* g, T* dst, int64_t C, int64_t h, int64_t w, int64_t Cp, const LinearTaps<T>& ty,
+                      const LinearTaps<T>& tx) {
   std::fill(dst, dst + C * h * w, T(0));
-  for (int64_t i = 0; i < H; ++i) {
-    const T ly = ty.l[i], hy = T(1) - ly;
-    const int64_t r0 = ty.i0[i] * w, r1 = ty.i1[i] * w;
-    for (int64_t j = 0; j < W; ++j) {
-      const T lx = tx.l[j], hx = T(1) - lx;
-      const int64_t c0 = tx.i0[j], c1 = tx.i1[j];
-      const T* gk = g + (i * W + j) * Cp;
-      for (int64_t c = 0; c < C; ++c) {
-        T* plane = dst + c * h * w;
-        const T top = hy * gk[c], bottom = ly * gk[c];
-        plane[r0 + c0] += hx * top;
-        plane[r0 + c1] += lx * top;
-        plane[r1 + c0] += hx * bottom;
-        plane[r1 + c1] += lx * bottom;
-      }
+  for_each_upsampled_pixel(ty, tx, w, [&](int64_t k, int64_t i00, int64_t i01, int64_t i10, int64_t i11, T hy, T ly,
+                                          T hx, T lx) {
+    const T* gk = g + k * Cp;
+    for (int64_t c = 0; c < C; ++c) {
+      T* plane = dst + c * h * w;
+      const T top = hy * gk[c], bottom = ly * gk[c];
+      plane[i00] += hx * top;
+      plane[i01] += lx * top;
+      plane[i10] += hx * bottom;
+      plane[i11] += lx * bottom;
     }
-  }
+  });
 }
 
 // L_sc: the sum over the Q directed pairs of each snippet, S' scales and pixels of m * sum_c |P_t'(p')_c - P_t(p)_c|,
@@ -364,7 +369,7 @@ std::vector<at::Tensor> semantic_impl(const std::vector<at::Tensor>& probs, cons
       const T* planes = probs[s].data_ptr<T>() + b * F * C * hw;  // plane c of frame f at (f * C + c) * hw
       for (int64_t f = 0; f < F; ++f) {
         if (coarse) {
-          upsample_to_pixel_major(planes + f * C * hw, frames.data() + f * HW * Cp, C, h, w, H, W, Cp, ty, tx);
+          upsample_to_pixel_major(planes + f * C * hw, frames.data() + f * HW * Cp, C, h, w, Cp, ty, tx);
         } else {
           transpose_blocked(planes + f * C * HW, frames.data() + f * HW * Cp, C, HW, HW, 1, 1, Cp);
         }
@@ -429,7 +434,7 @@ std::vector<at::Tensor> semantic_impl(const std::vector<at::Tensor>& probs, cons
       T* out = grads[s].data_ptr<T>() + b * F * C * hw;
       for (int64_t f = 0; f < F; ++f) {
         if (coarse) {
-          upsample_adjoint(g_frames.data() + f * HW * Cp, out + f * C * hw, C, h, w, H, W, Cp, ty, tx);
+          upsample_adjoint(g_frames.data() + f * HW * Cp, out + f * C * hw, C, h, w, Cp, ty, tx);
         } else {
           transpose_blocked(g_frames.data() + f * HW * Cp, out + f * C * HW, C, HW, 1, Cp, HW, 1);
         }
