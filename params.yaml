@@ -57,8 +57,7 @@ models:            # width: channel multiplier, 1.0 is the published architectur
   # or null (the default trains from scratch; nothing is ever downloaded).
   dispnet: {width: 0.25, init: null}
   # output_scale: factor on the pose net's raw outputs. SfMLearner's 0.01 (profiles/paper.yaml) suits its long
-  # schedule; this short one must reach metric motion (~0.8 m per frame outdoors) within the 150-step warm-up:
-  # at pose_lr 1e-3 the translation after 150 steps was 0.11 m at scale 1 and 0.41 m at scale 5.
+  # schedule; this short one must reach metric motion (~1 m per frame outdoors) early in the pose warm-up.
   posenet: {width: 0.25, output_scale: 5.0}
   # dropout: drop probability on AdapNet++'s res5c residual branch in stage 1 (stage 2 turns it off, paper §III-C);
   # init: as dispnet's, for AdapNet++'s whole ResNet-50 backbone (needs width 1.0).
@@ -81,8 +80,12 @@ bootstrap:         # stage 2: the student fine-tunes the supervised nets beside 
   lr: 0.00005      # depth and segmentation: vid2depth's 2e-4 (from scratch) drifted the student's depth more
   # The fresh pose net: its own Adam rate, and first alone against the frozen teacher's depth (mask at 1), so
   # that it reaches metric motion before the student's depth depends on it (docs/training.md, "Stage 2").
-  pose_lr: 0.001         # the pose net's own Adam rate
-  pose_warmup_steps: 150 # steps of pose net alone before all three train
+  # pose_lr: at 1e-3 half of the last conv's units died within 300 steps even from He initialisation, at 2e-4
+  # the pose net read turns more slowly (cs2k, one seed; docs/training.md, "What the pose net learns").
+  pose_lr: 0.0005        # the pose net's own Adam rate
+  # pose_warmup_steps: the pose net learns its snippets' motion slowly and the warm-up is cheap (~0.1 s a step
+  # here): on cs2k 150 -> 600 took the probe rotation error 0.62 -> 0.47 deg (zero motion 0.63), ATE 09 0.059 -> 0.034.
+  pose_warmup_steps: 600 # steps of pose net alone before all three train
   scale_max: 1.15
   checkpoint_every: 200
   log_every: 10
@@ -92,7 +95,7 @@ selfsup:           # the Table III ablation: depth and ego-motion from scratch, 
   steps: 300
   batch_size: 4
   lr: 0.0002       # depth from scratch: far above the student's 5e-5 (docs/training.md: 1e-3 was worse)
-  pose_lr: 0.001   # the pose net's own Adam rate
+  pose_lr: 0.0005  # the pose net's own Adam rate, as the bootstrapped run's
   scale_max: 1.15
   checkpoint_every: 200
   log_every: 10

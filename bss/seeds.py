@@ -40,14 +40,16 @@ KEYS = (
     "self_ate10_mean", "boot_ate10_mean", "zero_ate10_mean", "cv_ate10_mean",
     "self_rpe_rot_deg", "boot_rpe_rot_deg", "zero_rpe_rot_deg", "cv_rpe_rot_deg",
     "self_rpe_dir_deg", "boot_rpe_dir_deg", "cv_rpe_dir_deg",
+    "self_rpe_rot_spread_deg", "boot_rpe_rot_spread_deg", "true_rpe_rot_spread_deg",
     "consistency_vote_gain",
 )
 PREDICTORS = {"sup": "supervised", "self": "self-supervised", "boot": "bootstrapped",
-              "const": "constant depth", "zero": "zero motion", "cv": "constant velocity",
+              "const": "constant depth", "zero": "zero motion", "cv": "constant velocity", "true": "true motion",
               "consistency": "consistency diagnostic:"}
 QUANTITIES = {"miou": "mean IoU (%)", "abs_rel": "AbsRel", "scale": "scale",
               "ate09_mean": "ATE 09", "ate10_mean": "ATE 10",
               "rpe_rot_deg": "probe rotation error (deg)", "rpe_dir_deg": "probe translation direction error (deg)",
+              "rpe_rot_spread_deg": "probe rotation spread over snippets (deg)",
               "vote_gain": "where both neighbours outvote the target, how much more often they are right (pp)"}
 
 

@@ -128,13 +128,29 @@ def test_relative_pose_errors_by_hand():
         relative_pose_errors(zero[:1], true)
 
 
+def test_rotation_spread_by_hand():
+    """Spread = RMS angle from each column's mean rotation: yaws of +-3 deg about one axis have mean 0 and
+    spread 3; a constant column has spread 0 wherever it points; each column has its own mean."""
+    from bss.evaluate.odometry import rotation_spread_deg
+
+    def yaws(*degrees):
+        return pose_vec2mat(torch.tensor([[0.0] * 4 + [math.radians(d), 0.0] for d in degrees],
+                                         dtype=torch.float64))[:, :3, :3]
+
+    spread_3 = torch.stack([yaws(3.0, 7.0), yaws(-3.0, 7.0)])  # (N=2, P=2): column 0 varies, column 1 is constant
+    assert rotation_spread_deg(spread_3) == pytest.approx(3.0 / math.sqrt(2.0), rel=1e-9)  # RMS of (3, 0, 3, 0)
+    assert rotation_spread_deg(torch.stack([yaws(7.0, -2.0)] * 5)) == pytest.approx(0.0, abs=1e-6)
+    with pytest.raises(ValueError, match=r"\(N, P, 3, 3\)"):
+        rotation_spread_deg(yaws(1.0))
+
+
 def test_snippet_motion_evaluator_and_table(tmp_path, tiny_data, tiny_params):
     """evaluate_snippet_motion scores a pose net that outputs the true motion at zero error and the baselines
     at their hand-computed values on a rendered probe split; the diagnostic table shows each model's row."""
     from bss.config import load_params
     from bss.data.snippets import PreparedSplit, read_manifest
     from bss.evaluate.experiment import Setting, _predict_snippet_motion, evaluate_snippet_motion
-    from bss.evaluate.odometry import rotation_angle_deg
+    from bss.evaluate.odometry import rotation_angle_deg, rotation_spread_deg
     from bss.nets import build_model, save_model
     from bss.report import tables
 
@@ -158,6 +174,8 @@ def test_snippet_motion_evaluator_and_table(tmp_path, tiny_data, tiny_params):
     cos = (true[:, :3, 3] * forward * signs).sum(1) / true[:, :3, 3].norm(dim=1)
     assert m["cv_rpe_dir_deg"] == pytest.approx(float(torch.rad2deg(torch.arccos(cos)).mean()), rel=1e-5)
     assert m["cv_rpe_dir_deg"] < 20.0 and m["boot_rpe_rot_deg"] >= 0.0  # the rendered drive goes ahead
+    assert m["zero_rpe_rot_spread_deg"] == 0.0 and m["cv_rpe_rot_spread_deg"] == pytest.approx(0.0, abs=1e-5)
+    assert m["true_rpe_rot_spread_deg"] == pytest.approx(rotation_spread_deg(true[:, :3, :3].reshape(2, 2, 3, 3)))
 
     class TruePose(torch.nn.Module):  # each probe snippet's true motion, in the order the evaluator asks
         calls = iter(range(2))
@@ -167,15 +185,19 @@ def test_snippet_motion_evaluator_and_table(tmp_path, tiny_data, tiny_params):
             return mat2pose_vec(true[2 * i:2 * i + 2].float()).unsqueeze(0)
 
     with torch.inference_mode():
-        rotation, direction = _predict_snippet_motion(setting, split, {"true": TruePose()})["true"]
+        rotation, direction, rotations = _predict_snippet_motion(setting, split, {"true": TruePose()})["true"]
     assert rotation.tolist() == pytest.approx([0.0] * 4, abs=0.05)
+    assert rotations.shape == (2, 2, 3, 3)
     assert direction.tolist() == pytest.approx([0.0] * 4, abs=0.5)
 
     info = {"test": "k", "data": {"dataset": "k", "source": "synthetic", "width": 96, "height": 32, "n_test": 2}}
     table = tables.snippet_motion_table({"cs2k": {"metrics": m, "info": info},
                                          "cs2cs": {"metrics": {"n_test": 4}, "info": {}}})
     frame = table.frame.set_index("Method")
-    assert list(frame.index) == ["cs2k: bootstrapped", "cs2k: zero motion", "cs2k: constant velocity (straight ahead)"]
+    assert list(frame.index) == ["cs2k: bootstrapped", "cs2k: zero motion", "cs2k: constant velocity (straight ahead)",
+                                 "cs2k: true motion"]
+    assert pd.isna(frame.loc["cs2k: true motion", "Rotation error °"])
+    assert frame.loc["cs2k: true motion", "Rotation spread °"] == round(m["true_rpe_rot_spread_deg"], 2)
     assert frame.loc["cs2k: zero motion", "Rotation error °"] == round(m["zero_rpe_rot_deg"], 2)
     assert pd.isna(frame.loc["cs2k: zero motion", "Direction error °"])
     assert tables.snippet_motion_table({"cs2cs": {"metrics": {"n_test": 4}, "info": {}}}) is None

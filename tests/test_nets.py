@@ -4,6 +4,7 @@ from __future__ import annotations
 import pytest
 import torch
 import torch.nn.functional as F
+from torch import nn
 
 from bss.nets import (AdapNetPP, CheckpointError, DepthOutput, DispNet, PoseNet, build_model, init_from_resnet,
                       load_model, preferred_memory_format, save_model, to_device)
@@ -83,8 +84,28 @@ def test_disp_formula_bounds():
             torch.testing.assert_close(d, torch.full_like(d, target))
 
 
+def _with_random_head(net: PoseNet) -> PoseNet:
+    """The pose net starts at zero motion (a zero prediction conv); a random one makes its outputs testable."""
+    nn.init.xavier_uniform_(net.pose_pred.weight)
+    nn.init.uniform_(net.pose_pred.bias, -0.1, 0.1)
+    return net
+
+
+def test_posenet_starts_at_zero_motion_with_every_layer_alive():
+    """He initialisation keeps the encoder's activations at scale through its 7 ReLUs (Xavier's fell to 0.009 rms
+    after conv7, where Adam's first steps killed every unit) and the zero prediction conv outputs no motion."""
+    torch.manual_seed(0)
+    net = PoseNet(0.25)
+    frames = torch.rand(8, 3, 3, 64, 192)
+    with torch.no_grad():
+        assert torch.equal(net(frames), torch.zeros(8, 2, 6))
+        features = net.encoder((frames[:, [1, 0, 2]].flatten(1, 2) - 0.5) / 0.5)  # (8, C, 1, 2) after conv7
+    assert features.pow(2).mean().sqrt() > 0.05
+    assert (features > 0).flatten(2).any(-1).any(0).float().mean() > 0.9  # units active on some input
+
+
 def test_posenet_stacks_centre_frame_first():
-    net = PoseNet(0.125).eval()
+    net = _with_random_head(PoseNet(0.125)).eval()
     frames = torch.rand(2, 3, 3, 64, 128)
     stacked = torch.cat([frames[:, 1], frames[:, 0], frames[:, 2]], 1)
     manual = 0.01 * net.pose_pred(net.encoder((stacked - 0.5) / 0.5)).mean(dim=(2, 3)).view(2, 2, 6)
@@ -100,6 +121,8 @@ def test_posenet_stacks_centre_frame_first():
 def test_every_parameter_gets_a_gradient(arch, cfg, x):
     # DistributedDataParallel fails on parameters that take no part in the loss.
     model = build_model(arch, **cfg).train()
+    if arch == "posenet":  # its zero prediction conv passes no gradient to the encoder at the very first step
+        _with_random_head(model)
     out = model(torch.rand(*x))
     sum(t.mean() for t in _flat(out)).backward()
     assert [n for n, p in model.named_parameters() if p.grad is None or not p.grad.abs().sum() > 0] == []
@@ -343,10 +366,10 @@ def test_disparity_heads_start_inside_the_sigmoids_working_range():
 
 def test_pose_output_scale_multiplies_the_raw_output_and_is_checked_on_load(tmp_path):
     torch.manual_seed(0)
-    small, large = PoseNet(width=0.125), PoseNet(width=0.125, output_scale=0.1)
+    small, large = _with_random_head(PoseNet(width=0.125)), PoseNet(width=0.125, output_scale=0.1)
     large.load_state_dict(small.state_dict())
     frames = torch.rand(2, 3, 3, 64, 128)
-    assert torch.allclose(large(frames), 10 * small(frames), atol=1e-7)
+    assert small(frames).abs().min() > 0 and torch.allclose(large(frames), 10 * small(frames), atol=1e-7)
     path = tmp_path / "pose.pt"
     save_model(path, large, "posenet", {"width": 0.125, "output_scale": 0.1})
     assert load_model(path, "posenet")[0].output_scale == 0.1

@@ -16,7 +16,7 @@ from bss.geometry import mat2pose_vec
 from bss.nets import build_model
 from bss.train.bootstrap import BootstrapLoss
 
-STEPS = 100
+STEPS = 200  # the pose net starts at zero motion (bss.nets.posenet): after 100 steps recon was 0.72x identity's
 # 64x192 as the default k profile: at 32x64 a frame moves ~1 px and training collapses to zero motion.
 HEIGHT, WIDTH = 64, 192
 

@@ -71,14 +71,17 @@ def test_supervised_losses_fall_on_a_fixed_batch(tiny_data, tmp_path, bound):
 
 def test_bootstrapped_losses_fall_on_a_fixed_batch(tiny_data, tmp_path, bound):
     """60 steps: at 30, L_om's last / first was 0.794 on this machine's kernels and 0.805 on the baselines, against
-    0.8. Margins at 1 and 2 threads, default and baseline dispatch: reports/test_margins.md (measured / limit
-    0.73 for the total, 0.57-0.59 for L_om, 0.56-0.59 for L_sc's lowest)."""
+    0.8. The pose net at the default's own rate (bootstrap.pose_lr 5e-4): at the others' 2e-3 its warps moved
+    so fast that L_sc, measured through them, fell to only 0.68x its start (limit 0.6x). Margins at 1 and 2
+    threads, default and baseline dispatch: reports/test_margins.md (measured / limit 0.76 for the total, 0.51
+    for L_om, 0.60 for L_sc's lowest on this machine's kernels)."""
     data = SnippetDataset(tiny_data("cs"), "snippets")
     models = nets()
     models["seg"].set_dropout(False)
     teacher_depth, teacher_seg = (freeze(copy.deepcopy(models[k])) for k in ("depth", "seg"))
     loss = BootstrapLoss(TINY.resolved_weights("cs2cs"), teacher_depth, teacher_seg)
-    train(models, loss, data, steps=60, batch_size=4, lr=2e-3, seed=0, state_dir=tmp_path / "state",
+    train(models, loss, data, steps=60, batch_size=4, lr={"depth": 2e-3, "seg": 2e-3, "pose": 5e-4}, seed=0,
+          state_dir=tmp_path / "state",
           checkpoint_every=60, log_every=5, live_dir=tmp_path / "live", progress=False)
     assert terms_logged(tmp_path / "live") == {"loss", *TERM_NAMES, *RECON_TERMS}
     values = logged(tmp_path / "live", "loss")

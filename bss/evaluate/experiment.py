@@ -225,14 +225,20 @@ def evaluate_snippet_motion(s: Setting, folders: Mapping[str, Path | None]) -> S
                          f"it has {split.fields}")
     models, _ = section.load({"boot": folders["boot"], "self": folders.get("self")}, "pose.pt", "posenet", s.device)
     models.update(zero=ZeroMotion(), cv=ConstantVelocity())
-    for name, (rotation, direction) in _predict_snippet_motion(s, split, models).items():
+    predictions = _predict_snippet_motion(s, split, models)
+    for name, (rotation, direction, rotations) in predictions.items():
         section.metrics[f"{name}_rpe_rot_deg"] = float(rotation.mean())
         if not direction.isnan().all():
             section.metrics[f"{name}_rpe_dir_deg"] = float(direction.nanmean())
+        section.metrics[f"{name}_rpe_rot_spread_deg"] = odometry.rotation_spread_deg(rotations)
+    section.metrics["true_rpe_rot_spread_deg"] = odometry.rotation_spread_deg(_true_snippet_motion(split)[:, :, :3, :3])
     section.metrics["n_rpe"] = 2 * len(split)
     section.info = {"split": PROBE_SPLIT, "pairs": 2 * len(split), "baselines": POSE_BASELINES, "metrics": {
         "<model>_rpe_rot_deg": "mean angle of R_pred^T R_true over the pairs T_{c->c-1}, T_{c->c+1}, degrees; "
                                "zero motion's is the true rotation's own size",
+        "<model>_rpe_rot_spread_deg": "RMS angle between each snippet's predicted rotation and their mean, per "
+                                      "pair, degrees: 0 for a net that outputs the same motion for every snippet "
+                                      "(true_rpe_rot_spread_deg: the true motion's)",
         "<model>_rpe_dir_deg": "mean angle between predicted and true translation, degrees (scale-free; none "
                                "for zero motion)"}}
     return section
@@ -377,21 +383,29 @@ def _predict_depth(s: Setting, split_name: str, models: dict[str, nn.Module], dr
     return meters, rows
 
 
+def _true_snippet_motion(split: PreparedSplit) -> torch.Tensor:
+    """(N, 2, 4, 4) float64: each snippet's true T_{c->c-1}, T_{c->c+1} from its camera-to-world poses."""
+    c2w = torch.stack([torch.from_numpy(split[i].poses).double() for i in range(len(split))])  # (N, 3, 4, 4)
+    return torch.stack([torch.linalg.inv(c2w[:, j]) @ c2w[:, 1] for j in (0, 2)], dim=1)
+
+
 def _predict_snippet_motion(s: Setting, split: PreparedSplit, models: Mapping[str, nn.Module]
-                            ) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
-    """{name: (rotation, direction) errors in degrees, (2N,) each} of each pose net over a snippet split: the
-    pairs T_{c->c-1}, T_{c->c+1} of every snippet in order, against its true camera-to-world poses."""
-    errors: dict[str, list[tuple[torch.Tensor, torch.Tensor]]] = {name: [] for name in models}
+                            ) -> dict[str, tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
+    """{name: (rotation error, direction error, predicted rotations)} of each pose net over a snippet split:
+    errors in degrees, (2N,) each, over the pairs T_{c->c-1}, T_{c->c+1} of every snippet in order, against
+    its true camera-to-world poses; the predicted rotation matrices (N, 2, 3, 3)."""
+    true = _true_snippet_motion(split)
+    preds: dict[str, list[torch.Tensor]] = {name: [] for name in models}
     for i in range(len(split)):
-        sample = split[i]
-        frames = torch.from_numpy(sample.images).permute(0, 3, 1, 2).float().div(255.0).unsqueeze(0).to(s.device)
-        c2w = torch.from_numpy(sample.poses).double()  # (3, 4, 4)
-        true = torch.stack([torch.linalg.inv(c2w[j]) @ c2w[1] for j in (0, 2)])  # T_{c->c-1}, T_{c->c+1}
+        frames = torch.from_numpy(split[i].images).permute(0, 3, 1, 2).float().div(255.0).unsqueeze(0).to(s.device)
         for name, net in models.items():
-            pred = pose_vec2mat(net(frames).reshape(-1, 6)).cpu()
-            errors[name].append(odometry.relative_pose_errors(pred, true))
-    return {name: (torch.cat([r for r, _ in pairs]), torch.cat([d for _, d in pairs]))
-            for name, pairs in errors.items()}
+            preds[name].append(pose_vec2mat(net(frames).reshape(-1, 6)).cpu().double())  # (2, 4, 4)
+    out = {}
+    for name, mats in preds.items():
+        pred = torch.stack(mats)  # (N, 2, 4, 4)
+        rotation, direction = odometry.relative_pose_errors(pred.flatten(0, 1), true.flatten(0, 1))
+        out[name] = (rotation, direction, pred[:, :, :3, :3])
+    return out
 
 
 def _predict_ate(s: Setting, split_name: str, models: dict[str, nn.Module]) -> dict[str, np.ndarray]:

@@ -125,6 +125,24 @@ def rotation_angle_deg(rotation: torch.Tensor) -> torch.Tensor:
     return torch.rad2deg(torch.arccos(cos.clamp(-1.0, 1.0)))
 
 
+def rotation_spread_deg(rotations: torch.Tensor) -> float:
+    """How much a pose net's rotations vary over snippets: the RMS angle, in degrees, between each rotation and
+    the mean rotation of its column (the chordal L2 mean: the mean matrix projected onto SO(3) by SVD).
+
+    rotations: (N, P, 3, 3), N snippets x P transforms each (e.g. T_{c->c-1}, T_{c->c+1}); each of the P
+    columns has its own mean. A net whose output does not depend on its input has spread 0.
+    """
+    if rotations.dim() != 4 or rotations.shape[2:] != (3, 3):
+        raise ValueError(f"rotations must be (N, P, 3, 3); got {tuple(rotations.shape)}")
+    r = rotations.double()
+    u, _, vh = torch.linalg.svd(r.mean(dim=0))  # (P, 3, 3) each
+    fix = torch.ones(r.shape[1], 3, dtype=r.dtype)
+    fix[:, 2] = torch.linalg.det(u @ vh)  # a proper rotation, not a reflection
+    mean = u @ torch.diag_embed(fix) @ vh
+    angles = rotation_angle_deg(mean.transpose(1, 2).unsqueeze(0) @ r)  # (N, P)
+    return float(angles.pow(2).mean().sqrt())
+
+
 def relative_pose_errors(pred: torch.Tensor, true: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Per-transform rotation error and translation-direction error, both in degrees.
 

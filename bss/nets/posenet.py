@@ -4,6 +4,12 @@ SfMLearner (Zhou et al. 2017): the target frame and the source frames stacked on
 7 stride-2 conv + ReLU layers (kernels 7, 5, 3, 3, 3, 3, 3; 16, 32, 64, 128, 256, 256, 256 channels), a 1x1
 conv to 6 values per source frame, a global spatial mean, and a 0.01 scale on the result. The paper moves
 the outlier mask into the depth network, so no mask decoder here.
+
+Initialisation (ours; SfMLearner uses Xavier everywhere): He initialisation for the ReLU encoder and zeros for
+the 1x1 prediction conv, so the net starts at exactly zero motion with its features at their full scale. With
+Xavier the encoder halves the activations' variance at every ReLU (0.009 rms after conv7 at 64x192, width
+0.25), Adam's first steps at the default rate drove every conv7 unit below zero for every input, and each pose
+net of the default run then output one constant motion (docs/training.md, "What the pose net learns").
 """
 from __future__ import annotations
 
@@ -47,10 +53,12 @@ class PoseNet(nn.Module):
             cin = cout
         self.encoder = nn.Sequential(*layers)
         self.pose_pred = nn.Conv2d(cin, 6 * num_source, 1)
-        for m in self.modules():
+        for m in self.encoder:
             if isinstance(m, nn.Conv2d):
-                nn.init.xavier_uniform_(m.weight)
+                nn.init.kaiming_normal_(m.weight, nonlinearity="relu")
                 nn.init.zeros_(m.bias)
+        nn.init.zeros_(self.pose_pred.weight)
+        nn.init.zeros_(self.pose_pred.bias)
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
         """Poses of the sources relative to the centre frame; frames (B, T, 3, H, W) -> (B, T - 1, 6)."""

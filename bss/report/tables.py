@@ -265,7 +265,7 @@ def consistency_table(reports: dict) -> Table | None:
 
 
 MOTION_MODELS = {"boot": "bootstrapped", "self": "self-supervised only", "zero": "zero motion",
-                 "cv": "constant velocity (straight ahead)"}
+                 "cv": "constant velocity (straight ahead)", "true": "true motion"}
 
 
 def snippet_motion_table(reports: dict) -> Table | None:
@@ -278,18 +278,21 @@ def snippet_motion_table(reports: dict) -> Table | None:
     for exp in exps:
         metrics = reports[exp]["metrics"]
         for model, label in MOTION_MODELS.items():
-            if f"{model}_rpe_rot_deg" not in metrics:
+            if f"{model}_rpe_rot_spread_deg" not in metrics:
                 continue
             head = {"Method": f"{exp}: {label}", "Test": reports[exp]["info"].get("test", MISSING),
                     "Pairs": metrics["n_rpe"]}
             values = {"Rotation error °": metrics.get(f"{model}_rpe_rot_deg"),
-                      "Direction error °": metrics.get(f"{model}_rpe_dir_deg")}
+                      "Direction error °": metrics.get(f"{model}_rpe_dir_deg"),
+                      "Rotation spread °": metrics[f"{model}_rpe_rot_spread_deg"]}
             csv_rows.append({**head, **{h: _num(v, 2) for h, v in values.items()}})
             md_rows.append({**head, **{h: _fmt(_num(v, 2), 2) for h, v in values.items()}})
     notes = [f"ours — {describe_data(e, reports[e]['info'])}" for e in exps] + [
         "each 3-frame probe snippet's two outputs T_{c->c-1}, T_{c->c+1} against the true poses: Rotation error is "
         "the angle of R_pred^T R_true (zero motion's is the true rotation's size), Direction error the angle "
         "between the predicted and true translations (scale-free; none for zero motion); means over the pairs",
+        "Rotation spread: RMS angle between each snippet's predicted rotation and their mean (per pair): 0 for a "
+        "net whose output does not depend on its input; the true motion's row gives the spread to read",
         "a pose net that reads each snippet's motion scores below both baselines; one that outputs the same "
         "step for every snippet scores like constant velocity (and still does so in Table IV's ATE)"]
     return Table("snippet_motion", "Diagnostic — does the pose net read each snippet's motion? (probe snippets, "
