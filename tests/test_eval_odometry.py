@@ -149,7 +149,8 @@ def test_snippet_motion_evaluator_and_table(tmp_path, tiny_data, tiny_params):
     at their hand-computed values on a rendered probe split; the diagnostic table shows each model's row."""
     from bss.config import load_params
     from bss.data.snippets import PreparedSplit, read_manifest
-    from bss.evaluate.experiment import Setting, _predict_snippet_motion, evaluate_snippet_motion
+    from bss.evaluate.experiment import (Setting, _predict_snippet_motion, _true_snippet_motion,
+                                         evaluate_snippet_motion)
     from bss.evaluate.odometry import rotation_angle_deg, rotation_spread_deg
     from bss.nets import build_model, save_model
     from bss.report import tables
@@ -185,7 +186,8 @@ def test_snippet_motion_evaluator_and_table(tmp_path, tiny_data, tiny_params):
             return mat2pose_vec(true[2 * i:2 * i + 2].float()).unsqueeze(0)
 
     with torch.inference_mode():
-        rotation, direction, rotations = _predict_snippet_motion(setting, split, {"true": TruePose()})["true"]
+        rotation, direction, rotations = _predict_snippet_motion(setting, split, {"true": TruePose()},
+                                                               _true_snippet_motion(split))["true"]
     assert rotation.tolist() == pytest.approx([0.0] * 4, abs=0.05)
     assert rotations.shape == (2, 2, 3, 3)
     assert direction.tolist() == pytest.approx([0.0] * 4, abs=0.5)

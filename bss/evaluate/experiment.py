@@ -225,13 +225,14 @@ def evaluate_snippet_motion(s: Setting, folders: Mapping[str, Path | None]) -> S
                          f"it has {split.fields}")
     models, _ = section.load({"boot": folders["boot"], "self": folders.get("self")}, "pose.pt", "posenet", s.device)
     models.update(zero=ZeroMotion(), cv=ConstantVelocity())
-    predictions = _predict_snippet_motion(s, split, models)
+    true = _true_snippet_motion(split)
+    predictions = _predict_snippet_motion(s, split, models, true)
     for name, (rotation, direction, rotations) in predictions.items():
         section.metrics[f"{name}_rpe_rot_deg"] = float(rotation.mean())
         if not direction.isnan().all():
             section.metrics[f"{name}_rpe_dir_deg"] = float(direction.nanmean())
         section.metrics[f"{name}_rpe_rot_spread_deg"] = odometry.rotation_spread_deg(rotations)
-    section.metrics["true_rpe_rot_spread_deg"] = odometry.rotation_spread_deg(_true_snippet_motion(split)[:, :, :3, :3])
+    section.metrics["true_rpe_rot_spread_deg"] = odometry.rotation_spread_deg(true[:, :, :3, :3])
     section.metrics["n_rpe"] = 2 * len(split)
     section.info = {"split": PROBE_SPLIT, "pairs": 2 * len(split), "baselines": POSE_BASELINES, "metrics": {
         "<model>_rpe_rot_deg": "mean angle of R_pred^T R_true over the pairs T_{c->c-1}, T_{c->c+1}, degrees; "
@@ -389,12 +390,11 @@ def _true_snippet_motion(split: PreparedSplit) -> torch.Tensor:
     return torch.stack([torch.linalg.inv(c2w[:, j]) @ c2w[:, 1] for j in (0, 2)], dim=1)
 
 
-def _predict_snippet_motion(s: Setting, split: PreparedSplit, models: Mapping[str, nn.Module]
+def _predict_snippet_motion(s: Setting, split: PreparedSplit, models: Mapping[str, nn.Module], true: torch.Tensor
                             ) -> dict[str, tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
     """{name: (rotation error, direction error, predicted rotations)} of each pose net over a snippet split:
     errors in degrees, (2N,) each, over the pairs T_{c->c-1}, T_{c->c+1} of every snippet in order, against
-    its true camera-to-world poses; the predicted rotation matrices (N, 2, 3, 3)."""
-    true = _true_snippet_motion(split)
+    `true` (_true_snippet_motion of the split); the predicted rotation matrices (N, 2, 3, 3)."""
     preds: dict[str, list[torch.Tensor]] = {name: [] for name in models}
     for i in range(len(split)):
         frames = torch.from_numpy(split[i].images).permute(0, 3, 1, 2).float().div(255.0).unsqueeze(0).to(s.device)
