@@ -83,20 +83,25 @@ bootstrap:         # stage 2: the student fine-tunes the supervised nets beside 
   # pose_lr: at 1e-3 half of the last conv's units died within 300 steps even from He initialisation, at 2e-4
   # the pose net read turns more slowly (cs2k, one seed; docs/training.md, "What the pose net learns").
   pose_lr: 0.0005        # the pose net's own Adam rate
-  # pose_warmup_steps: the pose net learns its snippets' motion slowly and the warm-up is cheap (~0.1 s a step
-  # here): on cs2k 150 -> 600 took the probe rotation error 0.62 -> 0.47 deg (zero motion 0.63), ATE 09 0.059 -> 0.034.
-  pose_warmup_steps: 600 # steps of pose net alone before all three train
+  # pose_warmup_steps: the pose net learns its snippets' motion slowly and the warm-up is cheap (~0.09 s a step
+  # here): on cs2k, with mirrored snippets, 600 -> 1500 took the probe rotation error 0.59 -> 0.39 deg (zero motion
+  # 0.63), ATE 09 0.037 -> 0.030 (docs/training.md, "What the pose net learns").
+  pose_warmup_steps: 1500 # steps of pose net alone before all three train
   scale_max: 1.15
+  flip: 0.5        # probability of mirroring a snippet left-right (docs/training.md, "What the pose net learns")
   checkpoint_every: 200
   log_every: 10
   workers: 0
 
 selfsup:           # the Table III ablation: depth and ego-motion from scratch, on the bootstrapped run's snippets
-  steps: 300
+  # steps: from scratch the pose net needs more steps than 300 to read the motion (cs2k, mirrored snippets: ATE 09
+  # 0.051 at 300, 0.033 at 600; straight ahead 0.042), while the depth drifts (AbsRel 0.42 -> 0.61).
+  steps: 600
   batch_size: 4
   lr: 0.0002       # depth from scratch: far above the student's 5e-5 (docs/training.md: 1e-3 was worse)
   pose_lr: 0.0005  # the pose net's own Adam rate, as the bootstrapped run's
   scale_max: 1.15
+  flip: 0.5        # probability of mirroring a snippet left-right, as the bootstrapped run's
   checkpoint_every: 200
   log_every: 10
   workers: 0

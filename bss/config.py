@@ -250,6 +250,10 @@ class PoseScheduleConfig(ScheduleConfig):
     # A fresh pose net beside fine-tuned (or fresh) depth nets: Adam moves each weight by about lr per step, so
     # its translation grows about linearly in lr x output_scale (docs/training.md has the measurements).
     pose_lr: float = param("Adam's learning rate of the ego-motion net (its own parameter group)", positive)
+    # Mirroring removes the left-right bias a pose net otherwise learns from roads that turn one way more often
+    # (docs/training.md, "What the pose net learns"); monodepth2 flips its training frames with probability 1/2.
+    flip: float = param("augmentation: probability of mirroring a snippet left-right (images, K and poses)",
+                        probability)
 
 
 @dataclass(frozen=True, kw_only=True)

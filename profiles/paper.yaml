@@ -80,6 +80,7 @@ bootstrap:
   pose_lr: 0.0002
   pose_warmup_steps: 2000
   scale_max: 1.15
+  flip: 0.5
   checkpoint_every: 5000
   log_every: 50
   workers: 8
@@ -90,6 +91,7 @@ selfsup:
   lr: 0.0002
   pose_lr: 0.0002
   scale_max: 1.15
+  flip: 0.5
   checkpoint_every: 5000
   log_every: 50
   workers: 8

@@ -69,6 +69,7 @@ bootstrap:         # stage 2
   pose_lr: 0.001
   pose_warmup_steps: 2
   scale_max: 1.15
+  flip: 0.5
   checkpoint_every: 2
   log_every: 1
   workers: 0
@@ -79,6 +80,7 @@ selfsup:           # the Table III ablation
   lr: 0.001
   pose_lr: 0.001
   scale_max: 1.15
+  flip: 0.5
   checkpoint_every: 2
   log_every: 1
   workers: 0

@@ -10,7 +10,8 @@ import pytest
 import torch
 
 from bss.data import snippets
-from bss.data.snippets import PreparedSplit, Sample, SnippetDataset, SplitSource, scale_crop, write_prepared
+from bss.data.snippets import (PreparedSplit, Sample, SnippetDataset, SplitSource, mirror, scale_crop,
+                               write_prepared)
 
 H, W = 16, 24
 CALLS = []  # item refs loaded in this process (to see which shards a rerun reuses)
@@ -142,6 +143,63 @@ def test_snippet_dataset_items_and_augmentation(tmp_path):
     np.testing.assert_allclose(plain["K"].numpy(), fake_load(3, 102).intrinsics)
     loader = torch.utils.data.DataLoader(ds, batch_size=2, num_workers=2)
     assert next(iter(loader))["images"].shape == (2, 3, 3, H, W)
+
+
+def _rotation(rng):
+    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+    q = q * np.sign(np.diag(r))
+    return q * np.linalg.det(q)
+
+
+def test_mirror_is_the_snippet_of_the_mirrored_world():
+    """A world point seen at pixel (u, v) in frame t is seen at (W - 1 - u, v) in the mirrored frame t, when the
+    point, K and the camera-to-world poses are those of the world with x negated; left turns become right ones."""
+    rng = np.random.default_rng(0)
+    T = 3
+    poses = np.tile(np.eye(4), (T, 1, 1))
+    for t in range(T):
+        poses[t, :3, :3], poses[t, :3, 3] = _rotation(rng), rng.normal(size=3)
+    K = np.array([[20.0, 0, 9.3], [0, 21.0, 7.5], [0, 0, 1]], np.float32)
+    s = Sample(images=rng.integers(0, 256, (T, H, W, 3), dtype=np.uint8), intrinsics=K, poses=poses,
+               depth=rng.uniform(0.5, 9.0, (T, H // 2, W // 2)).astype(np.float32),
+               labels=rng.integers(0, 3, (T, H, W), dtype=np.uint8))
+    m = mirror(s)
+    assert np.array_equal(m.images[:, 3, W - 1 - 5], s.images[:, 3, 5])
+    assert np.array_equal(m.labels[:, 2, W - 1 - 7], s.labels[:, 2, 7])
+    assert np.array_equal(m.depth[:, 1, W // 2 - 1 - 4], s.depth[:, 1, 4])
+    assert m.images.flags.c_contiguous and m.labels.flags.c_contiguous
+    np.testing.assert_allclose(m.intrinsics[0, 2], W - 1 - 9.3, rtol=1e-6)
+    np.testing.assert_allclose(np.linalg.det(m.poses[:, :3, :3]), 1.0, atol=1e-12)
+    flip = np.diag([-1.0, 1, 1, 1])
+    for t in range(T):
+        point = np.append(poses[t, :3, :3] @ np.array([0.3, -0.2, 4.0]) + poses[t, :3, 3], 1.0)
+
+        def pixel(pose, k, x):
+            cam = (np.linalg.inv(pose) @ x)[:3]
+            uvw = k @ cam
+            return uvw[:2] / uvw[2]
+
+        u, v = pixel(poses[t], K.astype(np.float64), point)
+        u2, v2 = pixel(m.poses[t], m.intrinsics.astype(np.float64), flip @ point)
+        np.testing.assert_allclose([u2, v2], [W - 1 - u, v], atol=1e-4)
+    # a yaw about the camera's y axis between frames changes sign in the mirror
+    yaw = lambda p: np.arctan2((np.linalg.inv(p[0]) @ p[1])[0, 2], (np.linalg.inv(p[0]) @ p[1])[2, 2])
+    np.testing.assert_allclose(yaw(m.poses), -yaw(poses), atol=1e-9)
+
+
+def test_snippet_dataset_flip_mirrors_after_the_same_crop(tmp_path):
+    _write(tmp_path / "toy", workers=1)
+    plain = SnippetDataset(tmp_path / "toy", "snippets", augment=True, scale_max=1.3, seed=5)
+    always = SnippetDataset(tmp_path / "toy", "snippets", augment=True, scale_max=1.3, seed=5, flip=1.0)
+    for i in range(len(plain)):
+        a, b = plain[i], always[i]
+        assert torch.equal(b["images"], a["images"].flip(-1)) and torch.equal(b["labels"], a["labels"].flip(-1))
+        assert torch.isclose(b["K"][0, 2], W - 1 - a["K"][0, 2]) and torch.equal(b["K"][1], a["K"][1])
+    half = SnippetDataset(tmp_path / "toy", "snippets", augment=True, scale_max=1.3, seed=5, flip=0.5)
+    flipped = [not torch.equal(half[i]["images"], plain[i]["images"]) for i in range(len(plain))]
+    assert 0 < sum(flipped) < len(plain), flipped  # seed 5 mirrors some of the 5 snippets, not all
+    with pytest.raises(ValueError, match="flip is a probability"):
+        SnippetDataset(tmp_path / "toy", "snippets", flip=1.5)
 
 
 def test_depth_returned_when_stored_at_image_size(tmp_path):

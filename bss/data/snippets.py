@@ -400,19 +400,41 @@ def scale_crop(sample: Sample, scale: float, x0: int, y0: int) -> Sample:
     return Sample(zoom(sample.images, cv2.INTER_LINEAR), K, sample.poses, depth, labels)
 
 
+def mirror(sample: Sample) -> Sample:
+    """The snippet seen in a mirror: every frame flipped left-right, with K and the poses of that world.
+
+    Column u goes to W - 1 - u, so cx' = W - 1 - cx. The mirror world is the true one with x negated
+    (M = diag(-1, 1, 1)): a camera-to-world pose [R | t] becomes [M R M | M t], which keeps R a rotation and
+    turns every left turn into a right one. Depth is unchanged, only flipped.
+    """
+    W = sample.images.shape[2]
+    K = np.asarray(sample.intrinsics, np.float32).copy()
+    K[0, 2] = W - 1 - K[0, 2]
+    poses = sample.poses
+    if poses is not None:
+        M = np.diag(np.array([-1.0, 1.0, 1.0, 1.0], dtype=np.asarray(poses).dtype))
+        poses = M @ np.asarray(poses) @ M
+    flip = lambda a: None if a is None else np.ascontiguousarray(a[..., ::-1] if a.ndim == 3 else a[:, :, ::-1])
+    return Sample(flip(sample.images), K, poses, flip(sample.depth), flip(sample.labels))
+
+
 class SnippetDataset(Dataset):
-    """Torch view of a prepared split, with random scale-and-crop augmentation (same for all T frames).
+    """Torch view of a prepared split, with random scale-and-crop augmentation (same for all T frames) and,
+    with probability `flip`, the snippet's mirror image (:func:`mirror`).
 
     Item dict: images (T, 3, H, W) float in [0, 1]; K (3, 3); labels (T, H, W) long; depth (T, 1, H, W) (only
     when every item of the split stores it at image size); poses (T, 4, 4) — each when the split has it.
     Randomness comes only from (seed, epoch, index), so any worker order gives the same batch contents.
     """
 
-    def __init__(self, directory, split: str, augment: bool = False, scale_max: float = 1.15, seed: int = 0):
+    def __init__(self, directory, split: str, augment: bool = False, scale_max: float = 1.15, seed: int = 0,
+                 flip: float = 0.0):
         if scale_max < 1.0:
             raise ValueError(f"scale_max must be >= 1, got {scale_max}")
+        if not 0.0 <= flip <= 1.0:
+            raise ValueError(f"flip is a probability, got {flip}")
         self.data = PreparedSplit(directory, split)
-        self.augment, self.scale_max, self.seed, self.epoch = augment, scale_max, seed, 0
+        self.augment, self.scale_max, self.seed, self.epoch, self.flip = augment, scale_max, seed, 0, flip
         self.height, self.width = self.data.manifest["resolution"]
 
     def set_epoch(self, epoch: int) -> None:
@@ -429,6 +451,8 @@ class SnippetDataset(Dataset):
             h2, w2 = int(round(self.height * scale)), int(round(self.width * scale))
             s = scale_crop(s, scale, int(rng.integers(0, w2 - self.width + 1)),
                            int(rng.integers(0, h2 - self.height + 1)))
+            if self.flip > 0 and rng.uniform() < self.flip:  # no draw at flip 0: the crops stay as without it
+                s = mirror(s)
         out = {"images": torch.from_numpy(np.ascontiguousarray(s.images)).permute(0, 3, 1, 2).float() / 255.0,
                "K": torch.from_numpy(np.asarray(s.intrinsics, np.float32))}
         if s.labels is not None:

@@ -255,8 +255,9 @@ def warm_up_pose(pose: nn.Module, teacher_depth: nn.Module, data: SnippetDataset
                  progress=progress)
 
 
-def _snippets(data_dir: Path, schedule: ScheduleConfig, seed: int) -> SnippetDataset:
-    data = SnippetDataset(data_dir, "snippets", augment=True, scale_max=schedule.scale_max, seed=seed)
+def _snippets(data_dir: Path, schedule: PoseScheduleConfig, seed: int) -> SnippetDataset:
+    data = SnippetDataset(data_dir, "snippets", augment=True, scale_max=schedule.scale_max, seed=seed,
+                          flip=schedule.flip)
     frames = data[0]["images"].shape[0]
     if frames != 3:
         raise ValueError(f"{data_dir}: split 'snippets' holds {frames}-frame snippets; this stage needs 3")
