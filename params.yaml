@@ -94,9 +94,7 @@ bootstrap:         # stage 2: the student fine-tunes the supervised nets beside 
   workers: 0
 
 selfsup:           # the Table III ablation: depth and ego-motion from scratch, on the bootstrapped run's snippets
-  # steps: from scratch the pose net needs more steps than 300 to read the motion (cs2k, mirrored snippets: ATE 09
-  # 0.051 at 300, 0.033 at 600; straight ahead 0.042), while the depth drifts (AbsRel 0.42 -> 0.61).
-  steps: 600
+  steps: 600       # from scratch the pose net reads the motion only after ~600 (docs/training.md, "What the pose net learns")
   batch_size: 4
   lr: 0.0002       # depth from scratch: far above the student's 5e-5 (docs/training.md: 1e-3 was worse)
   pose_lr: 0.0005  # the pose net's own Adam rate, as the bootstrapped run's
