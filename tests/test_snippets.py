@@ -12,6 +12,7 @@ import torch
 from bss.data import snippets
 from bss.data.snippets import (PreparedSplit, Sample, SnippetDataset, SplitSource, mirror, scale_crop,
                                write_prepared)
+from bss.geometry import pose_vec2mat
 
 H, W = 16, 24
 CALLS = []  # item refs loaded in this process (to see which shards a rerun reuses)
@@ -145,20 +146,12 @@ def test_snippet_dataset_items_and_augmentation(tmp_path):
     assert next(iter(loader))["images"].shape == (2, 3, 3, H, W)
 
 
-def _rotation(rng):
-    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
-    q = q * np.sign(np.diag(r))
-    return q * np.linalg.det(q)
-
-
 def test_mirror_is_the_snippet_of_the_mirrored_world():
     """A world point seen at pixel (u, v) in frame t is seen at (W - 1 - u, v) in the mirrored frame t, when the
     point, K and the camera-to-world poses are those of the world with x negated; left turns become right ones."""
     rng = np.random.default_rng(0)
     T = 3
-    poses = np.tile(np.eye(4), (T, 1, 1))
-    for t in range(T):
-        poses[t, :3, :3], poses[t, :3, 3] = _rotation(rng), rng.normal(size=3)
+    poses = pose_vec2mat(torch.from_numpy(rng.uniform(-1.0, 1.0, (T, 6)))).numpy()  # random rigid poses, float64
     K = np.array([[20.0, 0, 9.3], [0, 21.0, 7.5], [0, 0, 1]], np.float32)
     s = Sample(images=rng.integers(0, 256, (T, H, W, 3), dtype=np.uint8), intrinsics=K, poses=poses,
                depth=rng.uniform(0.5, 9.0, (T, H // 2, W // 2)).astype(np.float32),
