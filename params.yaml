@@ -89,6 +89,10 @@ bootstrap:         # stage 2: the student fine-tunes the supervised nets beside 
   pose_warmup_steps: 1500 # steps of pose net alone before all three train
   scale_max: 1.15
   flip: 0.5        # probability of mirroring a snippet left-right (docs/training.md, "What the pose net learns")
+  # lr_drop_at: from this fraction of each phase's steps (warm-up, joint) every rate is x0.1, monodepth2's step
+  # schedule; 1 = never. 0.75 bettered every cs2k pose number on seed 0 but is not the default before `make seeds`
+  # has run it (docs/training.md, "What the pose net learns").
+  lr_drop_at: 1.0
   checkpoint_every: 200
   log_every: 10
   workers: 0
@@ -100,6 +104,7 @@ selfsup:           # the Table III ablation: depth and ego-motion from scratch, 
   pose_lr: 0.0005  # the pose net's own Adam rate, as the bootstrapped run's
   scale_max: 1.15
   flip: 0.5        # probability of mirroring a snippet left-right, as the bootstrapped run's
+  lr_drop_at: 1.0  # fraction of the steps from which every rate is x0.1 (1 = never), as the bootstrapped run's
   checkpoint_every: 200
   log_every: 10
   workers: 0

@@ -148,6 +148,10 @@ def probability(value) -> str | None:
     return None if 0 <= value < 1 else f"must be in [0, 1), got {value!r}"
 
 
+def fraction(value) -> str | None:
+    return None if 0 < value <= 1 else f"must be in (0, 1], got {value!r}"
+
+
 def multiple_of_32(value) -> str | None:
     return None if value % 32 == 0 else f"must be a multiple of 32 (the networks downsample 32x), got {value}"
 
@@ -250,10 +254,13 @@ class PoseScheduleConfig(ScheduleConfig):
     # A fresh pose net beside fine-tuned (or fresh) depth nets: Adam moves each weight by about lr per step, so
     # its translation grows about linearly in lr x output_scale (docs/training.md has the measurements).
     pose_lr: float = param("Adam's learning rate of the ego-motion net (its own parameter group)", positive)
-    # Mirroring removes the left-right bias a pose net otherwise learns from roads that turn one way more often
-    # (docs/training.md, "What the pose net learns"); monodepth2 flips its training frames with probability 1/2.
+    # Mirroring doubles the variety of turns and makes the lateral motion zero-mean (the training drives turn
+    # left and right about equally often: docs/training.md, "What the pose net learns"); monodepth2 flips its
+    # training frames with probability 1/2.
     flip: float = param("augmentation: probability of mirroring a snippet left-right (images, K and poses)",
                         probability)
+    lr_drop_at: float = param("fraction of each training phase's steps after which every rate is x0.1 "
+                              "(monodepth2's step schedule; 1: never)", fraction)
 
 
 @dataclass(frozen=True, kw_only=True)

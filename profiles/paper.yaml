@@ -81,6 +81,7 @@ bootstrap:
   pose_warmup_steps: 2000
   scale_max: 1.15
   flip: 0.5
+  lr_drop_at: 1.0
   checkpoint_every: 5000
   log_every: 50
   workers: 8
@@ -92,6 +93,7 @@ selfsup:
   pose_lr: 0.0002
   scale_max: 1.15
   flip: 0.5
+  lr_drop_at: 1.0
   checkpoint_every: 5000
   log_every: 50
   workers: 8

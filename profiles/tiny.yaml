@@ -70,6 +70,7 @@ bootstrap:         # stage 2
   pose_warmup_steps: 2
   scale_max: 1.15
   flip: 0.5
+  lr_drop_at: 1.0
   checkpoint_every: 2
   log_every: 1
   workers: 0
@@ -81,6 +82,7 @@ selfsup:           # the Table III ablation
   pose_lr: 0.001
   scale_max: 1.15
   flip: 0.5
+  lr_drop_at: 1.0
   checkpoint_every: 2
   log_every: 1
   workers: 0

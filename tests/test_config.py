@@ -72,6 +72,12 @@ def test_negative_weight(raw):
     assert "experiments.sun2sn.weights.smoothness: must be >= 0.0, got -0.01" in _error(raw)
 
 
+@pytest.mark.parametrize("value", [0, 1.5])
+def test_lr_drop_at_is_a_fraction_of_the_steps(raw, value):
+    raw["selfsup"]["lr_drop_at"] = value
+    assert f"selfsup.lr_drop_at: must be in (0, 1], got {value}" in _error(raw)
+
+
 def test_unknown_dataset(raw):
     raw["datasets"]["nyu"] = copy.deepcopy(raw["datasets"]["sn"])
     assert "datasets.nyu: unknown dataset; valid datasets are ['cs', 'k', 'sn', 'sun']" in _error(raw)

@@ -18,6 +18,7 @@ from torch import nn
 from torch.utils.data import Dataset
 
 from bss.io import DiskFullError
+from bss.train import loop
 from bss.train.loop import NonFiniteLossError, StepSampler, code_fingerprint, set_cpu_allocator, train
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -116,6 +117,43 @@ def test_resume_after_an_interruption_gives_the_uninterrupted_weights(tmp_path):
     assert logged == [str(s) for s in range(2, 13, 2)]  # rows after the checkpoint were not duplicated
 
 
+def test_lr_drop_multiplies_every_rate_from_its_step_and_a_resume_steps_at_the_same_rates(tmp_path, monkeypatch):
+    seen = []  # the rates of each optimiser step
+    make_optimizer = loop.make_optimizer
+
+    def recording(models, lr):
+        optimizer = make_optimizer(models, lr)
+        step = optimizer.step
+
+        def recorded_step(*args, **kwargs):
+            seen.append([group["lr"] for group in optimizer.param_groups])
+            return step(*args, **kwargs)
+
+        optimizer.step = recorded_step
+        return optimizer
+
+    monkeypatch.setattr(loop, "make_optimizer", recording)
+    whole, _ = run(tmp_path / "whole", lr_drop_at=0.75)  # 12 steps: steps 9-11 at a tenth of the rate
+    assert seen == [[0.03]] * 9 + [[pytest.approx(0.003, rel=1e-12)]] * 3
+    undropped, _ = run(tmp_path / "undropped")
+    assert not same_weights(whole, undropped)
+
+    calls = {"n": 0}
+
+    def crashing_loss(nets, batch):
+        calls["n"] += 1
+        if calls["n"] == 10:  # dies in the first dropped step: the last checkpoint is step 8, before the drop
+            raise KeyboardInterrupt
+        return toy_loss(nets, batch)
+
+    with pytest.raises(KeyboardInterrupt):
+        run(tmp_path / "cut", loss=crashing_loss, lr_drop_at=0.75)
+    seen.clear()
+    resumed, result = run(tmp_path / "cut", lr_drop_at=0.75)
+    assert result.resumed_from == 8 and seen == [[0.03]] + [[pytest.approx(0.003, rel=1e-12)]] * 3
+    assert same_weights(resumed, whole)
+
+
 def test_resume_after_sigkill_of_a_real_process(tmp_path):
     cut = tmp_path / "cut"
     proc = subprocess.Popen([sys.executable, __file__, str(cut)], cwd=ROOT,
@@ -209,6 +247,32 @@ def test_an_unusable_resume_state_is_set_aside_and_training_restarts(tmp_path, c
     assert f"{state}: " in capsys.readouterr().err
     assert (state.parent / "last.pt.unreadable").read_bytes() == damaged
     assert torch.load(state, weights_only=True)["step"] == 12
+
+
+def test_a_state_that_does_not_fit_restores_the_optimizer_with_a_rate_per_model(tmp_path, capsys):
+    """The optimizer of per-model rates (one Adam group each) is restored as it was, groups and rates."""
+    def two_nets():
+        torch.manual_seed(0)
+        return {"net": toy_model(), "gain": nn.Linear(1, 1)}
+
+    def loss(nets, batch):
+        mse = ((nets["gain"](nets["net"](batch["x"])).squeeze(1) - batch["y"]) ** 2).mean()
+        return mse, {"mse": mse}
+
+    def fit(tmp: Path):
+        models = two_nets()
+        result = train(models, loss, ToyData(), steps=12, batch_size=4, lr={"net": 0.03, "gain": 0.01}, seed=3,
+                       state_dir=tmp / "state", checkpoint_every=4, log_every=2, progress=False)
+        return models, result
+
+    whole, _ = fit(tmp_path / "whole")
+    saved = torch.load(tmp_path / "whole/state/last.pt", weights_only=True)
+    saved["models"]["gain"] = nn.Linear(2, 1).state_dict()
+    (tmp_path / "cut/state").mkdir(parents=True)
+    torch.save(saved, tmp_path / "cut/state/last.pt")
+    models, result = fit(tmp_path / "cut")
+    assert result.resumed_from == 0 and "does not fit the models" in capsys.readouterr().err
+    assert all(same_weights(models[k], whole[k]) for k in whole)
 
 
 LOSS_MODULE = """

@@ -15,6 +15,7 @@ from bss.data.classes import CLASSES
 from bss.data.snippets import FORMAT_VERSION, PreparedSplit, SnippetDataset
 from bss.losses import RECON_TERMS, TERM_NAMES, reconstruction_errors
 from bss.nets import CheckpointError, build_model, load_model, save_model
+from bss.train import bootstrap as bootstrap_module
 from bss.train.bootstrap import (PAPER_WIDTH, BootstrapLoss, PoseWarmupLoss, camera_ratio, freeze,
                                  smoothness_at_resolution, teacher_focal)
 from bss.train.loop import file_sha256, make_optimizer, train
@@ -278,6 +279,27 @@ def test_selfsup_trains_depth_and_pose_only_with_four_losses(chain):
     assert weights["smoothness"] == pytest.approx(TINY.resolved_weights("cs2cs").smoothness
                                                   * TINY.datasets["cs"].width / PAPER_WIDTH["cs"])
     assert weights["semantic_consistency"] == weights["depth_prior"] == weights["semantic_prior"] == 0.0
+
+
+def test_each_pose_training_phase_drops_its_rates_where_the_schedule_says(chain, tiny_params, tmp_path, monkeypatch):
+    """bootstrap.lr_drop_at reaches the warm-up and the joint phase, selfsup.lr_drop_at the ablation."""
+    phases = []
+    real = bootstrap_module.train
+
+    def recorded(models, *args, **kwargs):
+        phases.append((sorted(models), kwargs["steps"], kwargs["lr_drop_at"]))
+        return real(models, *args, **kwargs)
+
+    monkeypatch.setattr(bootstrap_module, "train", recorded)
+    params = str(tiny_params({"bootstrap.lr_drop_at": 0.5, "selfsup.lr_drop_at": 0.25}))
+    args = list(chain["boot_args"])
+    args[args.index("--out") + 1], args[args.index("--live") + 1] = str(tmp_path / "boot"), str(tmp_path / "live")
+    stage("bootstrap")(args + ["--params", params])
+    stage("selfsup")(["--exp", "cs2cs", "--data", str(chain["data"]), "--out", str(tmp_path / "self"),
+                      "--live", str(tmp_path / "live_self"), "--params", params])
+    assert phases == [(["pose"], TINY.bootstrap.pose_warmup_steps, 0.5),
+                      (["depth", "pose", "seg"], TINY.bootstrap.steps, 0.5),
+                      (["depth", "pose"], TINY.selfsup.steps, 0.25)]
 
 
 def test_bootstrap_rejects_a_checkpoint_of_another_width(chain, tiny_params):

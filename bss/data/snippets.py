@@ -414,7 +414,7 @@ def mirror(sample: Sample) -> Sample:
     if poses is not None:
         M = np.diag(np.array([-1.0, 1.0, 1.0, 1.0], dtype=np.asarray(poses).dtype))
         poses = M @ np.asarray(poses) @ M
-    flip = lambda a: None if a is None else np.ascontiguousarray(a[..., ::-1] if a.ndim == 3 else a[:, :, ::-1])
+    flip = lambda a: None if a is None else np.ascontiguousarray(np.flip(a, axis=2))  # axis 2 is W in all three
     return Sample(flip(sample.images), K, poses, flip(sample.depth), flip(sample.labels))
 
 

@@ -234,10 +234,10 @@ def freeze_checkpoint(checkpoint_dir: str | Path, out_dir: str | Path, dataset: 
     return record
 
 
-def _schedule_kwargs(schedule: ScheduleConfig) -> dict[str, Any]:
+def _schedule_kwargs(schedule: PoseScheduleConfig) -> dict[str, Any]:
     return {"steps": schedule.steps, "batch_size": schedule.batch_size,
             "checkpoint_every": schedule.checkpoint_every, "log_every": schedule.log_every,
-            "workers": schedule.workers}
+            "workers": schedule.workers, "lr_drop_at": schedule.lr_drop_at}
 
 
 def warm_up_pose(pose: nn.Module, teacher_depth: nn.Module, data: SnippetDataset, *, schedule: BootstrapConfig,

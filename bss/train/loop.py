@@ -18,6 +18,7 @@ torch's reductions split work by thread), so a resume state saved under another 
 """
 from __future__ import annotations
 
+import copy
 import csv
 import hashlib
 import json
@@ -48,6 +49,7 @@ from bss.train.runtime import (Runtime, autocast, close_runtime, init_runtime,  
 
 LossFn = Callable[[Mapping[str, nn.Module], dict], tuple[torch.Tensor, Mapping[str, torch.Tensor]]]
 CHECKPOINT = "last.pt"
+LR_DROP = 0.1  # monodepth2's step schedule: every rate times 0.1 for the last quarter of training (lr_drop_at)
 
 
 def step_seed(seed: int, step: int, rank: int = 0) -> int:
@@ -253,6 +255,7 @@ def _resume(ckpt_path: Path, models: Mapping[str, nn.Module], optimizer: torch.o
                   "starting from step 0", file=sys.stderr)
         return 0
     initial = {name: {k: v.clone() for k, v in m.state_dict().items()} for name, m in models.items()}
+    initial_optimizer = copy.deepcopy(optimizer.state_dict())
     try:
         for name, m in models.items():
             m.load_state_dict(saved_models[name])
@@ -260,7 +263,7 @@ def _resume(ckpt_path: Path, models: Mapping[str, nn.Module], optimizer: torch.o
     except Exception as exc:  # weights of other shapes, a missing model: restore what the caller gave
         for name, m in models.items():
             m.load_state_dict(initial[name])
-        optimizer.load_state_dict(make_optimizer(models, optimizer.defaults["lr"]).state_dict())
+        optimizer.load_state_dict(initial_optimizer)
         return _set_aside(ckpt_path, f"does not fit the models ({type(exc).__name__}: {exc})", runtime)
     return step
 
@@ -294,8 +297,11 @@ def ddp_wrapped(models: Mapping[str, nn.Module]) -> dict[str, nn.Module]:
 def train(models: Mapping[str, nn.Module], loss_fn: LossFn, dataset: Dataset, *, steps: int, batch_size: int,
           lr: float | Mapping[str, float], seed: int, state_dir: str | Path, checkpoint_every: int, log_every: int,
           live_dir: str | Path | None = None, workers: int = 0, runtime: Runtime | None = None,
-          fingerprint: str = "", desc: str = "train", progress: bool = True) -> TrainResult:
+          fingerprint: str = "", desc: str = "train", progress: bool = True, lr_drop_at: float = 1.0) -> TrainResult:
     """Train `models` (in place) with Adam for `steps` steps of global batch `batch_size`.
+
+    lr_drop_at: the fraction of `steps` from which every rate is `lr` x LR_DROP (1.0: never); the rate of a step
+    is a function of the step alone, so a resumed run steps at the rates of the uninterrupted one.
 
     loss_fn(nets, batch) -> (total, terms): `nets` are the models (DDP-wrapped under torchrun), `batch` the
     collated items on the device; terms are unweighted scalars, logged by name. loss_fn runs under the
@@ -318,6 +324,8 @@ def train(models: Mapping[str, nn.Module], loss_fn: LossFn, dataset: Dataset, *,
     for m in models.values():
         to_device(m, runtime.device)
     optimizer = make_optimizer(models, lr)
+    base_lrs = [group["lr"] for group in optimizer.param_groups]
+    drop_step = round(lr_drop_at * steps)
 
     code = code_fingerprint(loss_fn)
     start = _resume(ckpt_path, models, optimizer, fingerprint, code, threads, runtime) if ckpt_path.exists() else 0
@@ -368,6 +376,8 @@ def train(models: Mapping[str, nn.Module], loss_fn: LossFn, dataset: Dataset, *,
     try:
         for step, batch in zip(range(start, steps), loader):
             torch.manual_seed(step_seed(seed, step, runtime.rank))
+            for group, base in zip(optimizer.param_groups, base_lrs):
+                group["lr"] = base * (LR_DROP if step >= drop_step else 1.0)
             batch = _to_device(batch, runtime.device)
             with autocast(runtime):  # backward runs outside it, in the dtypes the forward chose
                 total, terms = loss_fn(nets, batch)
