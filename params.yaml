@@ -90,8 +90,8 @@ bootstrap:         # stage 2: the student fine-tunes the supervised nets beside 
   scale_max: 1.15
   flip: 0.5        # probability of mirroring a snippet left-right (docs/training.md, "What the pose net learns")
   # lr_drop_at: from this fraction of each phase's steps (warm-up, joint) every rate is x0.1, monodepth2's step
-  # schedule; 1 = never. 0.75 bettered every cs2k pose number on seed 0 but is not the default before `make seeds`
-  # has run it (docs/training.md, "What the pose net learns").
+  # schedule; 1 = never. At 0.75 (cs2k, seeds 0-2) only the bootstrapped direction gain held, and the bootstrapped
+  # ATE 09 lost its lead on straight ahead (docs/training.md, "What the pose net learns").
   lr_drop_at: 1.0
   checkpoint_every: 200
   log_every: 10
