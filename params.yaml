@@ -33,9 +33,9 @@ datasets:          # cs, k, sn, sun; experiments name them
     width: 192
     seed: 12
     # odom_09, odom_10: every frame of KITTI's sequences 09 and 10, as Table IV (the paper) evaluates them
-    # snippets: 1600 (the same steps) made every bootstrapped pose verdict hold over seeds 0-2 with 1/5 of the
-    # spread, and the self-supervised net worse; not yet run through make repro (docs/training.md, round seven)
-    splits: {snippets: 320, test: 64, odom_09: 1591, odom_10: 1201, probe: 32}
+    # snippets: 1600 distinct ones (320 before, the same steps): every bootstrapped pose verdict then held over
+    # seeds 0-2 with 1/5 of the spread; the self-supervised net got worse (docs/training.md, round seven)
+    splits: {snippets: 1600, test: 64, odom_09: 1591, odom_10: 1201, probe: 32}
     options: {}
   sn:              # ScanNet stand-in: indoor rooms, 20 classes, hand-held camera
     source: synthetic
