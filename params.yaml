@@ -100,10 +100,7 @@ bootstrap:         # stage 2: the student fine-tunes the supervised nets beside 
   workers: 0
 
 selfsup:           # the Table III ablation: depth and ego-motion from scratch, on the bootstrapped run's snippets
-  # steps: as many pose-net updates as the bootstrapped run's (bootstrap.pose_warmup_steps + bootstrap.steps),
-  # so Table III/IV compare the methods, not step counts: at 600 its pose net had a third of them (cs2k,
-  # seeds 0-2, ATE 09 0.058 +- 0.028 -> 0.039 +- 0.004; docs/training.md, "What the pose net learns").
-  steps: 1800
+  steps: 1800     # = bootstrap.pose_warmup_steps + steps: its pose net as many updates (docs/training.md, "What the pose net learns")
   batch_size: 4
   lr: 0.0002       # depth from scratch: far above the student's 5e-5 (docs/training.md: 1e-3 was worse)
   pose_lr: 0.0005  # the pose net's own Adam rate, as the bootstrapped run's
