@@ -100,7 +100,7 @@ bootstrap:         # stage 2: the student fine-tunes the supervised nets beside 
   workers: 0
 
 selfsup:           # the Table III ablation: depth and ego-motion from scratch, on the bootstrapped run's snippets
-  steps: 1800      # bootstrap.pose_warmup_steps + bootstrap.steps: as many pose-net updates as the bootstrapped run (docs/training.md, "What the pose net learns")
+  steps: 1800      # = bootstrap.pose_warmup_steps + bootstrap.steps, the bootstrapped run's pose updates (docs/training.md)
   batch_size: 4
   lr: 0.0002       # depth from scratch: far above the student's 5e-5 (docs/training.md: 1e-3 was worse)
   pose_lr: 0.0005  # the pose net's own Adam rate, as the bootstrapped run's
