@@ -4,28 +4,35 @@
 # weight an experiment overrides is declared under experiments.<exp>, one it inherits under weights.<name>.
 # Model checkpoints and prepared data are DVC-cached; metrics, tables, figures and training logs are
 # committed to git (cache: false) so that `dvc metrics diff` and `dvc plots show` work on a fresh clone.
+# The prepare and training stages declare every such file as a metric or a plot (dvclive's metrics.json and
+# TSVs, the figures): DVC saves a run to its run cache only then, and restores a stage from there, instead of
+# running it, when its command, deps and params equal a run's it saved (another seed's, a reverted -S).
 
 stages:
   prepare_cs:
     cmd: python -m stages.prepare --dataset cs --out data/prepared/cs --figure reports/figures/prepared_cs.png
     deps: [stages/prepare.py, stages/cli.py, bss/errors.py, bss/data, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, splits/kitti/odometry_poses]
     params: [datasets.cs]
-    outs: [data/prepared/cs, reports/figures/prepared_cs.png: {cache: false}]
+    outs: [data/prepared/cs]
+    plots: [reports/figures/prepared_cs.png: {cache: false}]
   prepare_k:
     cmd: python -m stages.prepare --dataset k --out data/prepared/k --figure reports/figures/prepared_k.png
     deps: [stages/prepare.py, stages/cli.py, bss/errors.py, bss/data, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, splits/kitti/odometry_poses]
     params: [datasets.k]
-    outs: [data/prepared/k, reports/figures/prepared_k.png: {cache: false}]
+    outs: [data/prepared/k]
+    plots: [reports/figures/prepared_k.png: {cache: false}]
   prepare_sn:
     cmd: python -m stages.prepare --dataset sn --out data/prepared/sn --figure reports/figures/prepared_sn.png
     deps: [stages/prepare.py, stages/cli.py, bss/errors.py, bss/data, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py]
     params: [datasets.sn]
-    outs: [data/prepared/sn, reports/figures/prepared_sn.png: {cache: false}]
+    outs: [data/prepared/sn]
+    plots: [reports/figures/prepared_sn.png: {cache: false}]
   prepare_sun:
     cmd: python -m stages.prepare --dataset sun --out data/prepared/sun --figure reports/figures/prepared_sun.png
     deps: [stages/prepare.py, stages/cli.py, bss/errors.py, bss/data, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py]
     params: [datasets.sun]
-    outs: [data/prepared/sun, reports/figures/prepared_sun.png: {cache: false}]
+    outs: [data/prepared/sun]
+    plots: [reports/figures/prepared_sun.png: {cache: false}]
   # The road world against KITTI's real test drives it follows: motion, Table IV's trivial rows, a warp check
   drives:
     cmd: python -m stages.drives --dataset k --md reports/drives.md --metrics reports/drives.json --figure reports/figures/drives.png
@@ -38,20 +45,23 @@ stages:
     cmd: python -m stages.supervise --dataset cs --data data/prepared/cs --out models/supervise_cs --live reports/live/supervise_cs --curves reports/figures/training/supervise_cs.png
     deps: [stages/supervise.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/cs]
     params: &supervise_params [seed, device, precision, reproducible, models.dispnet, models.adapnet, supervise]
-    outs: [models/supervise_cs, reports/live/supervise_cs: {cache: false},
-           reports/figures/training/supervise_cs.png: {cache: false}]
+    outs: [models/supervise_cs]
+    metrics: [reports/live/supervise_cs/metrics.json: {cache: false}]
+    plots: [reports/live/supervise_cs/plots/metrics: {cache: false, x: step}, reports/figures/training/supervise_cs.png: {cache: false}]
   supervise_sn:
     cmd: python -m stages.supervise --dataset sn --data data/prepared/sn --out models/supervise_sn --live reports/live/supervise_sn --curves reports/figures/training/supervise_sn.png
     deps: [stages/supervise.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/sn]
     params: *supervise_params
-    outs: [models/supervise_sn, reports/live/supervise_sn: {cache: false},
-           reports/figures/training/supervise_sn.png: {cache: false}]
+    outs: [models/supervise_sn]
+    metrics: [reports/live/supervise_sn/metrics.json: {cache: false}]
+    plots: [reports/live/supervise_sn/plots/metrics: {cache: false, x: step}, reports/figures/training/supervise_sn.png: {cache: false}]
   supervise_sun:
     cmd: python -m stages.supervise --dataset sun --data data/prepared/sun --out models/supervise_sun --live reports/live/supervise_sun --curves reports/figures/training/supervise_sun.png
     deps: [stages/supervise.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/sun]
     params: *supervise_params
-    outs: [models/supervise_sun, reports/live/supervise_sun: {cache: false},
-           reports/figures/training/supervise_sun.png: {cache: false}]
+    outs: [models/supervise_sun]
+    metrics: [reports/live/supervise_sun/metrics.json: {cache: false}]
+    plots: [reports/live/supervise_sun/plots/metrics: {cache: false, x: step}, reports/figures/training/supervise_sun.png: {cache: false}]
 
   freeze_cs:
     cmd: python -m stages.freeze --dataset cs --checkpoint models/supervise_cs --out models/freeze_cs
@@ -70,26 +80,30 @@ stages:
     cmd: python -m stages.bootstrap --exp sn2sn --data data/prepared/sn --init models/supervise_sn --teacher models/freeze_sn --out models/bootstrap_sn2sn --live reports/live/bootstrap_sn2sn --curves reports/figures/training/bootstrap_sn2sn.png
     deps: [stages/bootstrap.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/sn, models/supervise_sn, models/freeze_sn]
     params: [seed, device, precision, reproducible, models, bootstrap, experiments.sn2sn, weights]
-    outs: [models/bootstrap_sn2sn, reports/live/bootstrap_sn2sn: {cache: false},
-           reports/figures/training/bootstrap_sn2sn.png: {cache: false}]
+    outs: [models/bootstrap_sn2sn]
+    metrics: [reports/live/bootstrap_sn2sn/metrics.json: {cache: false}]
+    plots: [reports/live/bootstrap_sn2sn/plots/metrics: {cache: false, x: step}, reports/figures/training/bootstrap_sn2sn.png: {cache: false}]
   bootstrap_sun2sn:
     cmd: python -m stages.bootstrap --exp sun2sn --data data/prepared/sn --init models/supervise_sun --teacher models/freeze_sun --out models/bootstrap_sun2sn --live reports/live/bootstrap_sun2sn --curves reports/figures/training/bootstrap_sun2sn.png
     deps: [stages/bootstrap.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/sn, models/supervise_sun, models/freeze_sun]
     params: [seed, device, precision, reproducible, models, bootstrap, experiments.sun2sn, weights.photometric, weights.ssim, weights.semantic_consistency, weights.semantic_prior]
-    outs: [models/bootstrap_sun2sn, reports/live/bootstrap_sun2sn: {cache: false},
-           reports/figures/training/bootstrap_sun2sn.png: {cache: false}]
+    outs: [models/bootstrap_sun2sn]
+    metrics: [reports/live/bootstrap_sun2sn/metrics.json: {cache: false}]
+    plots: [reports/live/bootstrap_sun2sn/plots/metrics: {cache: false, x: step}, reports/figures/training/bootstrap_sun2sn.png: {cache: false}]
   bootstrap_cs2cs:
     cmd: python -m stages.bootstrap --exp cs2cs --data data/prepared/cs --init models/supervise_cs --teacher models/freeze_cs --out models/bootstrap_cs2cs --live reports/live/bootstrap_cs2cs --curves reports/figures/training/bootstrap_cs2cs.png
     deps: [stages/bootstrap.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/cs, models/supervise_cs, models/freeze_cs]
     params: [seed, device, precision, reproducible, models, bootstrap, experiments.cs2cs, weights.photometric, weights.ssim, weights.semantic_consistency, weights.outlier, weights.depth_prior, weights.semantic_prior]
-    outs: [models/bootstrap_cs2cs, reports/live/bootstrap_cs2cs: {cache: false},
-           reports/figures/training/bootstrap_cs2cs.png: {cache: false}]
+    outs: [models/bootstrap_cs2cs]
+    metrics: [reports/live/bootstrap_cs2cs/metrics.json: {cache: false}]
+    plots: [reports/live/bootstrap_cs2cs/plots/metrics: {cache: false, x: step}, reports/figures/training/bootstrap_cs2cs.png: {cache: false}]
   bootstrap_cs2k:
     cmd: python -m stages.bootstrap --exp cs2k --data data/prepared/k --init models/supervise_cs --teacher models/freeze_cs --out models/bootstrap_cs2k --live reports/live/bootstrap_cs2k --curves reports/figures/training/bootstrap_cs2k.png
     deps: [stages/bootstrap.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/k, models/supervise_cs, models/freeze_cs]
     params: [seed, device, precision, reproducible, models, bootstrap, experiments.cs2k, weights.photometric, weights.ssim, weights.semantic_consistency, weights.semantic_prior]
-    outs: [models/bootstrap_cs2k, reports/live/bootstrap_cs2k: {cache: false},
-           reports/figures/training/bootstrap_cs2k.png: {cache: false}]
+    outs: [models/bootstrap_cs2k]
+    metrics: [reports/live/bootstrap_cs2k/metrics.json: {cache: false}]
+    plots: [reports/live/bootstrap_cs2k/plots/metrics: {cache: false, x: step}, reports/figures/training/bootstrap_cs2k.png: {cache: false}]
 
   # Table III ablation: depth + ego-motion from scratch with the photometric, SSIM, smoothness and outlier
   # losses only, on the data and with the schedule and weights of the bootstrapped run it is compared with.
@@ -97,14 +111,16 @@ stages:
     cmd: python -m stages.selfsup --exp cs2k --data data/prepared/k --out models/selfsup_k --live reports/live/selfsup_k --curves reports/figures/training/selfsup_k.png
     deps: [stages/selfsup.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/k]
     params: [seed, device, precision, reproducible, models.dispnet, models.posenet, selfsup, weights.photometric, weights.ssim, experiments.cs2k.weights.smoothness, experiments.cs2k.weights.outlier]
-    outs: [models/selfsup_k, reports/live/selfsup_k: {cache: false},
-           reports/figures/training/selfsup_k.png: {cache: false}]
+    outs: [models/selfsup_k]
+    metrics: [reports/live/selfsup_k/metrics.json: {cache: false}]
+    plots: [reports/live/selfsup_k/plots/metrics: {cache: false, x: step}, reports/figures/training/selfsup_k.png: {cache: false}]
   selfsup_sn:
     cmd: python -m stages.selfsup --exp sn2sn --data data/prepared/sn --out models/selfsup_sn --live reports/live/selfsup_sn --curves reports/figures/training/selfsup_sn.png
     deps: [stages/selfsup.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/sn]
     params: [seed, device, precision, reproducible, models.dispnet, models.posenet, selfsup, weights.photometric, weights.ssim, weights.smoothness, weights.outlier]
-    outs: [models/selfsup_sn, reports/live/selfsup_sn: {cache: false},
-           reports/figures/training/selfsup_sn.png: {cache: false}]
+    outs: [models/selfsup_sn]
+    metrics: [reports/live/selfsup_sn/metrics.json: {cache: false}]
+    plots: [reports/live/selfsup_sn/plots/metrics: {cache: false, x: step}, reports/figures/training/selfsup_sn.png: {cache: false}]
 
   eval_sn2sn:
     cmd: python -m stages.evaluate --exp sn2sn --data data/prepared/sn --sup models/supervise_sn --boot models/bootstrap_sn2sn --self models/selfsup_sn --metrics reports/metrics/sn2sn.json --out reports/eval/sn2sn --figures reports/figures/sn2sn
@@ -138,24 +154,3 @@ stages:
            reports/metrics/cs2cs.json, reports/metrics/cs2k.json, reports/eval/sn2sn/info.json,
            reports/eval/sun2sn/info.json, reports/eval/cs2cs/info.json, reports/eval/cs2k/info.json]
     outs: [reports/tables: {cache: false}, reports/README.md: {cache: false}]
-
-# Training curves (dvclive logs, one folder of TSVs per training stage): `dvc plots show`.
-plots:
-  - reports/live/supervise_cs/plots/metrics:
-      x: step
-  - reports/live/supervise_sn/plots/metrics:
-      x: step
-  - reports/live/supervise_sun/plots/metrics:
-      x: step
-  - reports/live/bootstrap_sn2sn/plots/metrics:
-      x: step
-  - reports/live/bootstrap_sun2sn/plots/metrics:
-      x: step
-  - reports/live/bootstrap_cs2cs/plots/metrics:
-      x: step
-  - reports/live/bootstrap_cs2k/plots/metrics:
-      x: step
-  - reports/live/selfsup_k/plots/metrics:
-      x: step
-  - reports/live/selfsup_sn/plots/metrics:
-      x: step
