@@ -52,7 +52,8 @@ gpu-check: setup
 
 # Seed spread (README, "Using the graph"): each seed N in SEEDS becomes the DVC experiment seedN, one at a time
 # (seed 0, params.yaml's, is the committed run), then reports/seeds.csv and reports/seeds.md: mean ± sd over
-# the seeds and a verdict per claimed gain. About len(SEEDS) x the training part of `make repro`.
+# the seeds and a verdict per claimed gain. About len(SEEDS) x the training part of `make repro`, or after a commit
+# len(SEEDS) x the stages it changed (the others come from DVC's run cache).
 # `make seeds SEEDS="1 2 3"` after the default runs seed 3 alone; `make seeds SEEDS=` only rewrites the tables.
 SEEDS ?= 1 2
 .PHONY: seeds

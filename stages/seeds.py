@@ -4,11 +4,12 @@
 
 Seed 0 (params.yaml's `seed`) is the committed run at HEAD. Each other seed N becomes the DVC experiment
 `seedN`, `dvc exp run --temp -n seedN -S seed=N`, one at a time (they share the cores). Only the global `seed`
-changes, so the prepare stages (their worlds keep `datasets.<ds>.seed`) come from the run cache and every
-training stage reruns. A seed that already has a run of HEAD's code and params is kept (bss.seeds says which
-runs count: experiments of the last `--commits` commits, HEAD included), so an interrupted call resumes,
-`--seeds 1 2 3` after `--seeds 1 2` runs seed 3 alone, and committing the tables loses no seed;
-`dvc exp remove seedN` reruns one. `--seeds` with no numbers only rewrites the tables.
+changes, so the prepare stages (their worlds keep `datasets.<ds>.seed`) do not rerun, and a training stage
+reruns unless DVC's run cache holds a run of it with the same command, deps and params (that seed's run of an
+earlier commit the change left alone). A seed that already has a run of HEAD's code and params is kept
+(bss.seeds says which runs count: experiments of the last `--commits` commits, HEAD included), so an
+interrupted call resumes, `--seeds 1 2 3` after `--seeds 1 2` runs seed 3 alone, and committing the tables
+loses no seed; `dvc exp remove seedN` reruns one. `--seeds` with no numbers only rewrites the tables.
 """
 from __future__ import annotations
 

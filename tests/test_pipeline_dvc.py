@@ -114,14 +114,41 @@ def test_default_weight_change_reruns_only_the_experiments_that_inherit_it(proje
     column = header.split(",").index("weights.depth_prior")
     assert "0.9" in {row.split(",")[column] for row in rows}
 
+    # Reverting the weight trains nothing: the two bootstrapped stages come back from DVC's run cache (saved by
+    # `dvc repro`), so only the evaluations rerun, and every metric is HEAD's again.
+    committed = yaml.safe_load((ROOT / "profiles" / "tiny.yaml").read_text())["weights"]["depth_prior"]
+    output = _run(["dvc", "exp", "run", "-S", f"weights.depth_prior={committed}"], work, env)
+    assert _stages_run(output) == {"eval_sn2sn", "eval_cs2cs", "tabulate"}
+    assert set(re.findall(r"Stage '([^']+)' is cached", output)) >= {"bootstrap_sn2sn", "bootstrap_cs2cs"}
+    assert not any(json.loads(_run(["dvc", "metrics", "diff", "--json"], work, env)).get(f"reports/metrics/{exp}.json")
+                   for exp in ("sn2sn", "cs2cs"))
+
+
+def test_every_prepare_and_training_stage_is_saved_to_the_run_cache(project):
+    """DVC saves a run to its run cache only when each uncached file of the stage is a metric or a plot; the
+    `dvc repro` above must have saved every stage that takes longer than its evaluation."""
+    stages = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
+    slow = {name for name, stage in stages.items()
+            if stage["cmd"].split()[2] in ("stages.prepare", "stages.supervise", "stages.freeze", "stages.bootstrap",
+                                            "stages.selfsup")}
+    for name in slow:
+        uncached = [path for out in stages[name]["outs"] if isinstance(out, dict)
+                    for path, opts in out.items() if opts.get("cache") is False]
+        assert not uncached, f"{name}: uncached outs {uncached} keep it out of the run cache; declare them as plots"
+    saved = {yaml.safe_load(entry.read_text())["cmd"] for entry in (project["dir"] / ".dvc/cache/runs").rglob("*")
+             if entry.is_file()}
+    assert {stages[name]["cmd"] for name in slow} <= saved
+
 
 def test_experiment_weight_change_reruns_only_that_experiment(project):
+    """What `-S experiments.cs2k.weights.depth_prior=0.5` changes, as `dvc status` sees it: bootstrap_cs2k alone
+    (its evaluation and the tables follow it through their deps). The -S runs above ran a real experiment."""
     work, env = project["dir"], project["env"]
     _run(["git", "checkout", "-q", "--", "."], work, env)
     _run(["dvc", "checkout", "-q"], work, env)
-    output = _run(["dvc", "exp", "run", "-S", "experiments.cs2k.weights.depth_prior=0.5"], work, env)
-    assert _stages_run(output) == {"bootstrap_cs2k", "eval_cs2k", "tabulate"}
-    shown = _run(["dvc", "exp", "show", "--no-pager", "--csv"], work, env)
-    header, *rows = shown.splitlines()
-    column = header.split(",").index("experiments.cs2k.weights.depth_prior")
-    assert "0.5" in {row.split(",")[column] for row in rows}
+    params = yaml.safe_load((work / "params.yaml").read_text())
+    params["experiments"]["cs2k"]["weights"]["depth_prior"] = 0.5
+    (work / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    status = json.loads(_run(["dvc", "status", "--json"], work, env))
+    _run(["git", "checkout", "-q", "--", "params.yaml"], work, env)
+    assert status == {"bootstrap_cs2k": [{"changed deps": {"params.yaml": {"experiments.cs2k": "modified"}}}]}

@@ -53,13 +53,23 @@ def dvc(*args, cwd) -> str:
     return sh(sys.executable, "-m", "dvc", *args, cwd=cwd)
 
 
-def toy_repo(root: Path, prepare_log: Path) -> Path:
-    """A git + DVC repo with the toy pipeline run and committed at seed 0 (about 3 s)."""
+def _new_repo(root: Path) -> None:
     root.mkdir(parents=True, exist_ok=True)
     sh("git", "init", "-q", "-b", "main", cwd=root)
     sh("git", "config", "user.email", "toy@example.com", cwd=root)
     sh("git", "config", "user.name", "toy", cwd=root)
     dvc("init", "-q", cwd=root)
+
+
+def _commit_run(root: Path, message: str) -> None:
+    dvc("repro", "-q", cwd=root)
+    sh("git", "add", ".", cwd=root)
+    sh("git", "commit", "-q", "-m", message, cwd=root)
+
+
+def toy_repo(root: Path, prepare_log: Path) -> Path:
+    """A git + DVC repo with the toy pipeline run and committed at seed 0 (about 3 s)."""
+    _new_repo(root)
     (root / "params.yaml").write_text("seed: 0\ndatasets:\n  k: {seed: 12}\nweights:\n  depth_prior: 0.08\n")
     (root / "prepare.py").write_text(PREPARE)
     (root / "train.py").write_text(TRAIN)
@@ -77,9 +87,50 @@ stages:
     params: [seed, weights]
     metrics: [reports/metrics/cs2k.json: {{cache: false}}, reports/metrics/sn2sn.json: {{cache: false}}]
 """)
-    dvc("repro", "-q", cwd=root)
-    sh("git", "add", ".", cwd=root)
-    sh("git", "commit", "-q", "-m", "seed 0", cwd=root)
+    _commit_run(root, "seed 0")
+    return root
+
+
+# The project's shape of a training stage: a cached model and an uncached curve declared as a plot (so DVC saves
+# its runs to the run cache), logging each run; the evaluation writes the metrics from the model.
+TRAIN_MODEL = """\
+import pathlib, sys, yaml
+s = yaml.safe_load(open("params.yaml"))["seed"]
+pathlib.Path("model.txt").write_text(str(s))
+pathlib.Path("reports").mkdir(exist_ok=True)
+pathlib.Path("reports/curve.tsv").write_text(f"step\\tloss\\n0\\t{1 + s}\\n")
+with open(sys.argv[1], "a") as log:
+    log.write(f"trained seed {s}\\n")
+"""
+EVALUATE = """\
+import json, pathlib
+s = int(pathlib.Path("model.txt").read_text())
+pathlib.Path("reports/metrics").mkdir(parents=True, exist_ok=True)
+json.dump({"sup_miou": 19.0, "boot_miou": 19.5 + s}, open("reports/metrics/cs2k.json", "w"))
+"""
+
+
+def toy_repo_with_training(root: Path, train_log: Path) -> Path:
+    """A git + DVC repo with a train stage (model + plot) and an evaluate stage, run and committed at seed 0."""
+    _new_repo(root)
+    (root / "params.yaml").write_text("seed: 0\n")
+    (root / "train.py").write_text(TRAIN_MODEL)
+    (root / "evaluate.py").write_text(EVALUATE)
+    py = sys.executable
+    (root / "dvc.yaml").write_text(f"""\
+stages:
+  train:
+    cmd: {py} train.py {train_log}
+    deps: [train.py]
+    params: [seed]
+    outs: [model.txt]
+    plots: [reports/curve.tsv: {{cache: false}}]
+  evaluate:
+    cmd: {py} evaluate.py
+    deps: [evaluate.py, model.txt]
+    metrics: [reports/metrics/cs2k.json: {{cache: false}}]
+""")
+    _commit_run(root, "seed 0")
     return root
 
 
@@ -297,3 +348,22 @@ def test_make_seeds_refuses_what_seed_0_does_not_hold(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="each seed once"):
         seeds_stage.main(["--seeds", "1", "1"])
     assert dvc("exp", "list", "--name-only", cwd=repo).split() == []
+
+
+def test_make_seeds_after_a_change_reruns_only_what_it_changes(tmp_path, monkeypatch):
+    """A commit that changes the evaluation alone makes every seed's run a new experiment, and yet no seed trains
+    again: each seed's training comes from DVC's run cache, saved when that seed first ran."""
+    log = tmp_path / "train_runs.log"
+    repo = toy_repo_with_training(tmp_path / "repo", log)
+    monkeypatch.chdir(repo)
+    seeds_stage.main(["--seeds", "1", "2"])
+    assert log.read_text() == "trained seed 0\ntrained seed 1\ntrained seed 2\n"
+    with open(repo / "evaluate.py", "a") as f:
+        f.write("# edited\n")
+    _commit_run(repo, "another evaluation")
+    seeds_stage.main(["--seeds", "1", "2"])
+    assert log.read_text() == "trained seed 0\ntrained seed 1\ntrained seed 2\n"  # nothing trained again
+    assert sorted(dvc("exp", "list", "--name-only", cwd=repo).split()) == ["seed1", "seed2"]  # HEAD's own
+    rows = list(csv.DictReader(open(repo / "reports/seeds.csv")))
+    assert [(r["seed"], r["run"], float(r["boot_miou"])) for r in rows] == [
+        ("0", "main", 19.5), ("1", "seed1", 20.5), ("2", "seed2", 21.5)]
