@@ -197,11 +197,26 @@ def dvc(*args: str, capture: bool = False) -> subprocess.CompletedProcess:
                           stdout=subprocess.PIPE if capture else None)
 
 
+def baselines(commits: int) -> list[str]:
+    """HEAD and, newest first, each commit among the `commits` - 1 before it (first parents) that has a DVC
+    experiment (DVC keeps them as refs/exps/<sha[:2]>/<sha[2:]>/<name>): so a run of commits that changed only
+    the docs does not push the seeds out of sight, as `dvc exp show -n` would."""
+    log = subprocess.run(["git", "rev-list", "--first-parent", "-n", str(commits), "HEAD"], text=True,
+                         stdout=subprocess.PIPE)
+    refs = subprocess.run(["git", "for-each-ref", "--format=%(refname)", "refs/exps"], text=True,
+                          stdout=subprocess.PIPE)
+    if log.returncode != 0 or refs.returncode != 0:
+        raise ChildProcessError("git rev-list / for-each-ref failed (the message is above); run in the checkout")
+    with_experiments = {"".join(ref.split("/")[2:4]) for ref in refs.stdout.split()}
+    head, *before = log.stdout.split()
+    return [head] + [rev for rev in before if rev in with_experiments]
+
+
 def exp_show(commits: int) -> list:
-    """`dvc exp show --json` of the finished experiments of HEAD and the commits before it (queued and
-    failed ones left out)."""
-    done = dvc("exp", "show", "--json", "-n", str(commits), "--hide-queued", "--hide-failed", "--hide-workspace",
-               capture=True)
+    """`dvc exp show --json` of the finished experiments of HEAD and of the commits before it that have any
+    (:func:`baselines`; queued and failed ones left out), HEAD first."""
+    revs = [arg for rev in baselines(commits) for arg in ("--rev", rev)]
+    done = dvc("exp", "show", "--json", *revs, "--hide-queued", "--hide-failed", "--hide-workspace", capture=True)
     if done.returncode != 0:
         raise ChildProcessError(f"dvc exp show --json failed (exit {done.returncode}); its message is above")
     return json.loads(done.stdout)

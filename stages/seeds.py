@@ -25,7 +25,7 @@ def parse_args(argv):
     p.add_argument("--seeds", nargs="*", type=int, default=[], help="seeds to run besides params.yaml's")
     p.add_argument("--csv", default="reports/seeds.csv", help="one row per experiment and seed")
     p.add_argument("--md", default="reports/seeds.md", help="mean ± sd per number, a verdict per claimed gain")
-    p.add_argument("--commits", type=int, default=10,
+    p.add_argument("--commits", type=int, default=200,
                    help="look for seed experiments in HEAD and the commits before it, this many in all")
     return p.parse_args(argv)
 

@@ -334,6 +334,15 @@ def test_make_seeds_runs_experiments_and_writes_tables(tmp_path, monkeypatch):
     assert [(r["seed"], r["run"]) for r in rows[:4]] == [("0", "main"), ("1", "seed1"), ("2", "seed2"),
                                                           ("3", "seed3")]
 
+    # Twelve commits that change no dependency later, the seeds are still found (`dvc exp show -n 10` lost them).
+    for n in range(12):
+        (repo / "NOTES.md").write_text(f"note {n}\n")
+        sh("git", "add", "NOTES.md", cwd=repo)
+        sh("git", "commit", "-q", "-m", f"note {n}", cwd=repo)
+    seeds_stage.main(["--seeds", "1", "2", "3"])
+    assert dvc("exp", "list", "--name-only", cwd=repo).split() == []  # nothing ran
+    assert len(list(csv.DictReader(open(repo / "reports/seeds.csv")))) == len(rows)
+
 
 def test_make_seeds_refuses_what_seed_0_does_not_hold(tmp_path, monkeypatch):
     repo = toy_repo(tmp_path / "repo", tmp_path / "prepare_runs.log")
