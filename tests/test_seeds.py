@@ -53,28 +53,31 @@ def dvc(*args, cwd) -> str:
     return sh(sys.executable, "-m", "dvc", *args, cwd=cwd)
 
 
-def _new_repo(root: Path) -> None:
-    root.mkdir(parents=True, exist_ok=True)
-    sh("git", "init", "-q", "-b", "main", cwd=root)
-    sh("git", "config", "user.email", "toy@example.com", cwd=root)
-    sh("git", "config", "user.name", "toy", cwd=root)
-    dvc("init", "-q", cwd=root)
-
-
 def _commit_run(root: Path, message: str) -> None:
     dvc("repro", "-q", cwd=root)
     sh("git", "add", ".", cwd=root)
     sh("git", "commit", "-q", "-m", message, cwd=root)
 
 
+def _toy(root: Path, files: dict[str, str]) -> Path:
+    """A new git + DVC repo holding `files` ({name: text}, dvc.yaml among them), run and committed at seed 0."""
+    root.mkdir(parents=True, exist_ok=True)
+    sh("git", "init", "-q", "-b", "main", cwd=root)
+    sh("git", "config", "user.email", "toy@example.com", cwd=root)
+    sh("git", "config", "user.name", "toy", cwd=root)
+    dvc("init", "-q", cwd=root)
+    for name, text in files.items():
+        (root / name).write_text(text)
+    _commit_run(root, "seed 0")
+    return root
+
+
 def toy_repo(root: Path, prepare_log: Path) -> Path:
     """A git + DVC repo with the toy pipeline run and committed at seed 0 (about 3 s)."""
-    _new_repo(root)
-    (root / "params.yaml").write_text("seed: 0\ndatasets:\n  k: {seed: 12}\nweights:\n  depth_prior: 0.08\n")
-    (root / "prepare.py").write_text(PREPARE)
-    (root / "train.py").write_text(TRAIN)
     py = sys.executable
-    (root / "dvc.yaml").write_text(f"""\
+    return _toy(root, {
+        "params.yaml": "seed: 0\ndatasets:\n  k: {seed: 12}\nweights:\n  depth_prior: 0.08\n",
+        "prepare.py": PREPARE, "train.py": TRAIN, "dvc.yaml": f"""\
 stages:
   prepare:
     cmd: {py} prepare.py {prepare_log}
@@ -86,9 +89,7 @@ stages:
     deps: [train.py, data/prepared.txt]
     params: [seed, weights]
     metrics: [reports/metrics/cs2k.json: {{cache: false}}, reports/metrics/sn2sn.json: {{cache: false}}]
-""")
-    _commit_run(root, "seed 0")
-    return root
+"""})
 
 
 # The project's shape of a training stage: a cached model and an uncached curve declared as a plot (so DVC saves
@@ -112,12 +113,8 @@ json.dump({"sup_miou": 19.0, "boot_miou": 19.5 + s}, open("reports/metrics/cs2k.
 
 def toy_repo_with_training(root: Path, train_log: Path) -> Path:
     """A git + DVC repo with a train stage (model + plot) and an evaluate stage, run and committed at seed 0."""
-    _new_repo(root)
-    (root / "params.yaml").write_text("seed: 0\n")
-    (root / "train.py").write_text(TRAIN_MODEL)
-    (root / "evaluate.py").write_text(EVALUATE)
     py = sys.executable
-    (root / "dvc.yaml").write_text(f"""\
+    return _toy(root, {"params.yaml": "seed: 0\n", "train.py": TRAIN_MODEL, "evaluate.py": EVALUATE, "dvc.yaml": f"""\
 stages:
   train:
     cmd: {py} train.py {train_log}
@@ -129,9 +126,7 @@ stages:
     cmd: {py} evaluate.py
     deps: [evaluate.py, model.txt]
     metrics: [reports/metrics/cs2k.json: {{cache: false}}]
-""")
-    _commit_run(root, "seed 0")
-    return root
+"""})
 
 
 def record(seed, exp, **metrics):
