@@ -41,7 +41,7 @@ KEYS = (
     "self_rpe_rot_deg", "boot_rpe_rot_deg", "zero_rpe_rot_deg", "cv_rpe_rot_deg",
     "self_rpe_dir_deg", "boot_rpe_dir_deg", "cv_rpe_dir_deg",
     "self_rpe_rot_spread_deg", "boot_rpe_rot_spread_deg", "true_rpe_rot_spread_deg",
-    "consistency_vote_gain",
+    "consistency_vote_gain", "consistency_vote_miou_gain",
 )
 PREDICTORS = {"sup": "supervised", "self": "self-supervised", "boot": "bootstrapped",
               "const": "constant depth", "zero": "zero motion", "cv": "constant velocity", "true": "true motion",
@@ -50,7 +50,8 @@ QUANTITIES = {"miou": "mean IoU (%)", "abs_rel": "AbsRel", "scale": "scale",
               "ate09_mean": "ATE 09", "ate10_mean": "ATE 10",
               "rpe_rot_deg": "probe rotation error (deg)", "rpe_dir_deg": "probe translation direction error (deg)",
               "rpe_rot_spread_deg": "probe rotation spread over snippets (deg)",
-              "vote_gain": "where both neighbours outvote the target, how much more often they are right (pp)"}
+              "vote_gain": "where both neighbours outvote the target, how much more often they are right (pp)",
+              "vote_miou_gain": "mean IoU gain of obeying every vote, the ceiling of L_sc here (points)"}
 
 
 @dataclass(frozen=True)

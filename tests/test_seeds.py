@@ -209,6 +209,15 @@ class TestTables:
         assert "| bootstrapped mean IoU (%) | 26.80 ± 0.42 | 2 |" in sn2sn
         assert "AbsRel" not in sn2sn
 
+    def test_the_vote_ceiling_is_reported_beside_the_gain_it_bounds(self):
+        # consistency_vote_miou_gain: what obeying every vote of the neighbours would add to the teacher's mean IoU
+        group = [record(s, "cs2k", sup_miou=20.0, boot_miou=20.0 + g, consistency_vote_miou_gain=c)
+                 for s, (g, c) in enumerate([(0.1, 0.3), (0.0, 0.2), (-0.1, 0.4)])]
+        md = seeds.seeds_markdown(group)
+        assert ("| consistency diagnostic: mean IoU gain of obeying every vote, the ceiling of L_sc here (points) "
+                "| 0.3000 ± 0.1000 | 3 |") in md
+        assert "| bootstrapped mean IoU (%) vs supervised (higher is better) | +0.00 ± 0.10 | 3 | does not hold |" in md
+
     def test_markdown_needs_records(self):
         with pytest.raises(ValueError, match="no seed records"):
             seeds.seeds_markdown([])
