@@ -1,4 +1,4 @@
-# bss parameters: the embedded default (synthetic stand-ins, small networks, 2 CPU cores, ~30 min).
+# bss parameters: the embedded default (synthetic stand-ins, small networks, 2 CPU cores; its time: reports/timings.md).
 # Every stage declares in dvc.yaml exactly the keys below that it reads. profiles/paper.yaml holds the
 # paper-scale profile for a GPU user with the real datasets; profiles/tiny.yaml the tests' profile.
 
@@ -85,22 +85,25 @@ bootstrap:         # stage 2: the student fine-tunes the supervised nets beside 
   # pose_lr: at 1e-3 half of the last conv's units died within 300 steps even from He initialisation, at 2e-4
   # the pose net read turns more slowly (cs2k, one seed; docs/training.md, "What the pose net learns").
   pose_lr: 0.0005        # the pose net's own Adam rate
-  # pose_warmup_steps: the pose net learns its snippets' motion slowly and the warm-up is cheap (~0.09 s a step
-  # here): on cs2k, with mirrored snippets, 600 -> 1500 took the probe rotation error 0.59 -> 0.39 deg (zero motion
-  # 0.63), ATE 09 0.037 -> 0.030 (docs/training.md, "What the pose net learns").
-  pose_warmup_steps: 1500 # steps of pose net alone before all three train
+  # pose_warmup_steps: the pose net alone learns its snippets' motion, cheaply (docs/training.md, "Schedules"):
+  # 600 here; cs2k, whose Table IV verdicts need it, sets 1500 below.
+  pose_warmup_steps: 600 # steps of pose net alone before all three train
   scale_max: 1.15
   flip: 0.5        # probability of mirroring a snippet left-right (docs/training.md, "What the pose net learns")
   # lr_drop_at: from this fraction of each phase's steps (warm-up, joint) every rate is x0.1, monodepth2's step
   # schedule; 1 = never. At 0.75 (cs2k, seeds 0-2) only the bootstrapped direction gain held, and the bootstrapped
   # ATE 09 lost its lead on straight ahead (docs/training.md, "What the pose net learns").
   lr_drop_at: 1.0
+  # batchnorm: the student's AdapNet++ BatchNorm. frozen: the supervised running statistics (the student starts
+  # equal to its teacher); batch: the paper's (AdapNet++'s training graph: the batch's statistics, running
+  # averages at momentum 0.01 = TF's decay 0.99 for evaluation). Per experiment below (docs/training.md).
+  batchnorm: frozen
   checkpoint_every: 200
   log_every: 10
   workers: 0
 
 selfsup:           # the Table III ablation: depth and ego-motion from scratch, on the bootstrapped run's snippets
-  steps: 1800      # = bootstrap.pose_warmup_steps + bootstrap.steps, the bootstrapped run's pose updates (docs/training.md)
+  steps: 900       # = pose_warmup_steps + steps of the bootstrapped run it mirrors: as many pose-net updates
   batch_size: 4
   lr: 0.0002       # depth from scratch: far above the student's 5e-5 (docs/training.md: 1e-3 was worse)
   pose_lr: 0.0005  # the pose net's own Adam rate, as the bootstrapped run's
@@ -124,29 +127,37 @@ weights:
   semantic_prior: 1.5         # L_S (eq. 8): L1 from the frozen stage-1 segmentation (the teacher)
 
 experiments:       # supervised data -> self-supervised data (cs2k: Cityscapes -> KITTI), tested on `test`
-  # supervised: the labeled dataset of stage 1 (and of the teacher); selfsup: the dataset of the unlabeled
-  # snippets of stage 2; test: the dataset whose test split is evaluated; weights: only the loss weights this
-  # experiment changes (the rest come from `weights` above).
+  # supervised: the labeled dataset of stage 1 (and of the teacher); video: the dataset of the unlabeled
+  # snippets of stage 2; test: the dataset whose test split is evaluated; weights, bootstrap, selfsup: only the
+  # keys this experiment changes (the rest come from `weights`, `bootstrap` and `selfsup` above).
   sn2sn:
     supervised: sn
-    selfsup: sn
+    video: sn
     test: sn
     weights: {}
+    bootstrap: {}
+    selfsup: {}
   sun2sn:
     supervised: sun
-    selfsup: sn
+    video: sn
     test: sn
     weights: {smoothness: 0.01, outlier: 0.07, depth_prior: 0.03}
+    bootstrap: {batchnorm: batch}  # the target world's statistics: +2.6 mIoU on seed 0 (docs/training.md)
+    selfsup: {}
   cs2cs:
     supervised: cs
-    selfsup: cs
+    video: cs
     test: cs
     weights: {smoothness: 0.07}
+    bootstrap: {}
+    selfsup: {}
   cs2k:
     supervised: cs
-    selfsup: k
+    video: k
     test: k
     weights: {smoothness: 0.01, outlier: 0.07, depth_prior: 0.03}
+    bootstrap: {pose_warmup_steps: 1500}  # Table IV's pose verdicts need the long warm-up (docs/training.md)
+    selfsup: {steps: 1800}                # 1500 + 300: the bootstrapped run's pose-net updates
 
 evaluate:          # the evaluation stages' settings
   outdoor_depth: {min: 0.001, max: 80.0}   # min..max in metres outdoors: the Eigen protocol's caps (KITTI, Cityscapes)

@@ -57,8 +57,9 @@ def shape(kind: str, params: Params, exp: str) -> tuple[int, int, int]:
     if kind not in KINDS:
         raise ValueError(f"kind: expected one of {list(KINDS)}, got {kind!r}")
     cfg = params.experiment(exp)
-    dataset = params.datasets[cfg.supervised if kind == "supervised" else cfg.selfsup]
-    schedule = {"supervised": params.supervise, "bootstrap": params.bootstrap, "selfsup": params.selfsup}[kind]
+    dataset = params.datasets[cfg.supervised if kind == "supervised" else cfg.video]
+    schedule = {"supervised": lambda: params.supervise, "bootstrap": lambda: params.resolved_bootstrap(exp),
+                "selfsup": lambda: params.resolved_selfsup(exp)}[kind]()
     return dataset.height, dataset.width, schedule.batch_size
 
 

@@ -5,8 +5,9 @@ one-line doc, its checks and (for the networks' options) its default, so adding 
 (and its documented line in params.yaml and profiles/, which tests/test_params_schema.py holds to the fields).
 Validation happens before any work starts: an unknown or missing key names itself and the valid keys, a bad
 value names its key and what was expected, each in one `ConfigError` that starts with the file's name.
-Experiments inherit the top-level `weights` and override only what `experiments.<exp>.weights` sets (paper
-§III-D uses one set per experiment).
+Experiments inherit the top-level `weights`, `bootstrap` and `selfsup` and override only the keys that
+`experiments.<exp>.weights`, `.bootstrap` and `.selfsup` set (paper §III-D uses one set of weights per
+experiment; the schedules differ per experiment where the measurements say so, docs/training.md).
 
 Files are read with YAML 1.2 numbers, as DVC reads and writes them (`lr: 1e-4` is a float; bss.params_yaml);
 non-finite numbers and a key written twice in one mapping are errors.
@@ -33,6 +34,7 @@ DATASETS = ("cs", "k", "sn", "sun")
 SOURCES = ("synthetic", "kitti_raw", "cityscapes", "scannet", "sunrgbd")
 DEVICES = ("auto", "cpu", "cuda")
 PRECISIONS = ("auto", "fp32", "bf16")  # of the training steps; evaluation is always fp32
+BATCHNORM_MODES = ("frozen", "batch")  # the bootstrapped student's BatchNorm (bss.train.bootstrap)
 
 
 # Which params a stage really reads, so a test can hold it to what dvc.yaml declares (DVC reruns a stage only
@@ -120,11 +122,14 @@ Check = Callable[[Any], "str | None"]  # a value -> what is wrong with it, or No
 
 
 def param(doc: str, *checks: Check, default: Any = MISSING, keys: tuple[str, tuple[str, ...]] | None = None,
-          nonempty: bool = False) -> Any:
+          nonempty: bool = False, overrides: type | None = None) -> Any:
     """A params field. `doc`: one line, quoted when the key is missing. `checks` run in order on the value, on
     each value of a dict field. `default` makes the key optional. Dict fields only: `keys` = (what a key is,
-    the valid keys); `nonempty` refuses an empty mapping (otherwise an empty `options:` reads as {})."""
-    return field(default=default, metadata={"doc": doc, "checks": checks, "keys": keys, "nonempty": nonempty})
+    the valid keys); `nonempty` refuses an empty mapping (otherwise an empty `options:` reads as {});
+    `overrides`: a schema class whose fields the mapping may set, each key checked as that class checks it
+    (an experiment's `bootstrap:` holds some of BootstrapConfig's keys)."""
+    return field(default=default, metadata={"doc": doc, "checks": checks, "keys": keys, "nonempty": nonempty,
+                                            "overrides": overrides})
 
 
 def param_fields(cls: type) -> list[Field]:
@@ -269,15 +274,21 @@ class BootstrapConfig(PoseScheduleConfig):
 
     pose_warmup_steps: int = param("steps that train only the pose net, through the teacher's depth, before all "
                                    "three networks train together (0: none)", at_least(0))
+    batchnorm: str = param("the student's BatchNorm: frozen (the supervised running statistics) or batch (the batch's "
+                           "statistics while training, running averages at momentum 0.01 for evaluation)",
+                           one_of(BATCHNORM_MODES))
 
 
 @dataclass(frozen=True, kw_only=True)
 class ExperimentConfig(_Node):
     supervised: str = param("dataset of the supervised stage (and of the teacher)")
-    selfsup: str = param("dataset of the unlabeled snippets")
+    video: str = param("dataset of the unlabeled snippets (stage 2 and the self-supervised ablation)")
     test: str = param("dataset whose test split is evaluated")
     weights: dict[str, float] = param("only the loss weights this experiment changes", at_least(0.0),
                                       keys=("key", LOSS_NAMES))
+    bootstrap: dict[str, Any] = param("only the `bootstrap` keys this experiment changes", overrides=BootstrapConfig)
+    selfsup: dict[str, Any] = param("only the `selfsup` keys this experiment's ablation changes",
+                                    overrides=PoseScheduleConfig)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -317,7 +328,7 @@ class Params(_Node):
 
     def problems(self):
         for exp, cfg in self.experiments.items():
-            for role in ("supervised", "selfsup", "test"):
+            for role in ("supervised", "video", "test"):
                 name = getattr(cfg, role)
                 if name not in self.datasets:
                     yield (f"experiments.{exp}.{role}", f"names dataset {name!r}, which is not under datasets "
@@ -330,16 +341,38 @@ class Params(_Node):
         self-supervised-only ablation's photometric, ssim, smoothness and outlier.
         """
         overrides = self.experiment(exp).weights
+        if only is None and isinstance(overrides, _KeyedDict):
+            _record(overrides._key.removesuffix("."))  # all seven: the result depends on the whole mapping
         return LossWeights(**{
             name: (overrides[name] if name in overrides else getattr(self.weights, name))
             if only is None or name in only else 0.0
             for name in LOSS_NAMES
         })
 
+    def resolved_bootstrap(self, exp: str) -> BootstrapConfig:
+        """Stage 2's schedule for `exp`: `experiments.<exp>.bootstrap` on top of the top-level `bootstrap`."""
+        return _overridden(self.bootstrap, self.experiment(exp).bootstrap)
+
+    def resolved_selfsup(self, exp: str) -> PoseScheduleConfig:
+        """The ablation's schedule for the experiment it mirrors: `experiments.<exp>.selfsup` on top of `selfsup`."""
+        return _overridden(self.selfsup, self.experiment(exp).selfsup)
+
     def experiment(self, exp: str) -> ExperimentConfig:
         if exp not in self.experiments:
             raise ConfigError(f"{self.path}: unknown experiment {exp!r}; expected one of {sorted(self.experiments)}")
         return self.experiments[exp]
+
+
+def _overridden(base: _Node, overrides: Mapping[str, Any]) -> Any:
+    """`base` with the keys `overrides` sets replaced, a new object of base's class.
+
+    Reads (and so records, for the dvc.yaml test) the override mapping as a whole, since adding a key to it
+    changes the result, and each inherited key of `base` by name, since only those reach the result.
+    """
+    if isinstance(overrides, _KeyedDict):
+        _record(overrides._key.removesuffix("."))
+    return type(base)(**{f.name: overrides[f.name] if f.name in overrides else getattr(base, f.name)
+                         for f in param_fields(type(base))})
 
 
 # --- reading ---------------------------------------------------------------------------------------------------
@@ -431,6 +464,13 @@ class _Parser:
             for name in raw:
                 if name not in valid:
                     self.fail(_join(key, name), f"unknown {what}; valid {what}s are {list(valid)}")
+        if f.metadata["overrides"]:
+            schema = {g.name: g for g in param_fields(f.metadata["overrides"])}
+            for name in raw:
+                if name not in schema:
+                    self.fail(_join(key, name), f"unknown key; valid keys are {list(schema)}")
+            return {str(name): self.value(_types(f.metadata["overrides"])[name], item, _join(key, name), schema[name])
+                    for name, item in raw.items()}
         return {str(name): self.value(kind, item, _join(key, name), f) for name, item in raw.items()}
 
     def scalar(self, kind: Any, raw: Any, key: str) -> Any:

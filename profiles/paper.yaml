@@ -82,6 +82,7 @@ bootstrap:
   scale_max: 1.15
   flip: 0.5
   lr_drop_at: 1.0
+  batchnorm: batch
   checkpoint_every: 5000
   log_every: 50
   workers: 8
@@ -108,10 +109,12 @@ weights:
   semantic_prior: 1.5
 
 experiments:
-  sn2sn: {supervised: sn, selfsup: sn, test: sn, weights: {}}
-  sun2sn: {supervised: sun, selfsup: sn, test: sn, weights: {smoothness: 0.01, outlier: 0.07, depth_prior: 0.03}}
-  cs2cs: {supervised: cs, selfsup: cs, test: cs, weights: {smoothness: 0.07}}
-  cs2k: {supervised: cs, selfsup: k, test: k, weights: {smoothness: 0.01, outlier: 0.07, depth_prior: 0.03}}
+  sn2sn: {supervised: sn, video: sn, test: sn, weights: {}, bootstrap: {}, selfsup: {}}
+  sun2sn: {supervised: sun, video: sn, test: sn, weights: {smoothness: 0.01, outlier: 0.07, depth_prior: 0.03},
+           bootstrap: {batchnorm: batch}, selfsup: {}}
+  cs2cs: {supervised: cs, video: cs, test: cs, weights: {smoothness: 0.07}, bootstrap: {}, selfsup: {}}
+  cs2k: {supervised: cs, video: k, test: k, weights: {smoothness: 0.01, outlier: 0.07, depth_prior: 0.03},
+         bootstrap: {pose_warmup_steps: 2000}, selfsup: {steps: 100000}}
 
 evaluate:
   outdoor_depth: {min: 0.001, max: 80.0}

@@ -71,6 +71,7 @@ bootstrap:         # stage 2
   scale_max: 1.15
   flip: 0.5
   lr_drop_at: 1.0
+  batchnorm: frozen
   checkpoint_every: 2
   log_every: 1
   workers: 0
@@ -101,24 +102,32 @@ weights:
 experiments:       # supervised data -> self-supervised data, tested on `test`
   sn2sn:
     supervised: sn
-    selfsup: sn
+    video: sn
     test: sn
     weights: {}
+    bootstrap: {}
+    selfsup: {}
   sun2sn:
     supervised: sun
-    selfsup: sn
+    video: sn
     test: sn
     weights: {smoothness: 0.01, outlier: 0.07, depth_prior: 0.03}
+    bootstrap: {batchnorm: batch}
+    selfsup: {}
   cs2cs:
     supervised: cs
-    selfsup: cs
+    video: cs
     test: cs
     weights: {smoothness: 0.07}
+    bootstrap: {}
+    selfsup: {}
   cs2k:
     supervised: cs
-    selfsup: k
+    video: k
     test: k
     weights: {smoothness: 0.01, outlier: 0.07, depth_prior: 0.03}
+    bootstrap: {pose_warmup_steps: 3}
+    selfsup: {steps: 5}
 
 evaluate:
   outdoor_depth: {min: 0.001, max: 80.0}   # Eigen protocol caps (KITTI, Cityscapes)

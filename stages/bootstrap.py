@@ -26,7 +26,7 @@ def train(args, params) -> None:
     # The student keeps the supervised dataset's classes (sun2sn: all 37 SUN RGB-D classes).
     num_classes = len(CLASSES[params.experiment(args.exp).supervised])
     run_bootstrap(exp=args.exp, data_dir=args.data, init_dir=args.init, teacher_dir=args.teacher,
-                  out_dir=args.out, live_dir=args.live, schedule=params.bootstrap, models=params.models,
+                  out_dir=args.out, live_dir=args.live, schedule=params.resolved_bootstrap(args.exp), models=params.models,
                   weights=params.resolved_weights(args.exp), num_classes=num_classes, seed=params.seed,
                   device=params.device, precision=params.precision)
 

@@ -22,7 +22,7 @@ ARGS = (("--exp", str, "experiment whose weights and data the ablation mirrors")
 
 def train(args, params) -> None:
     run_selfsup(exp=args.exp, data_dir=args.data, out_dir=args.out, live_dir=args.live,
-                schedule=params.selfsup, dispnet=params.models.dispnet, posenet=params.models.posenet,
+                schedule=params.resolved_selfsup(args.exp), dispnet=params.models.dispnet, posenet=params.models.posenet,
                 weights=params.resolved_weights(args.exp, only=SELFSUP_TERMS), seed=params.seed,
                 device=params.device, precision=params.precision)
 

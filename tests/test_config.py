@@ -78,6 +78,56 @@ def test_lr_drop_at_is_a_fraction_of_the_steps(raw, value):
     assert f"selfsup.lr_drop_at: must be in (0, 1], got {value}" in _error(raw)
 
 
+def test_an_experiments_schedule_key_beats_the_top_level_one_and_the_rest_is_inherited(raw):
+    raw["bootstrap"]["steps"] = 777
+    raw["bootstrap"]["pose_warmup_steps"] = 111
+    raw["experiments"]["cs2k"]["bootstrap"] = {"pose_warmup_steps": 900, "batchnorm": "batch"}
+    raw["experiments"]["cs2k"]["selfsup"] = {"steps": 1234}
+    params = parse_params(raw)
+    cs2k, sn2sn = params.resolved_bootstrap("cs2k"), params.resolved_bootstrap("sn2sn")
+    assert (cs2k.steps, cs2k.pose_warmup_steps, cs2k.batchnorm) == (777, 900, "batch")
+    assert (sn2sn.steps, sn2sn.pose_warmup_steps) == (777, 111) and sn2sn.batchnorm == raw["bootstrap"]["batchnorm"]
+    assert type(cs2k) is type(params.bootstrap)
+    assert params.resolved_selfsup("cs2k").steps == 1234
+    assert params.resolved_selfsup("sn2sn").steps == raw["selfsup"]["steps"]
+    assert params.resolved_selfsup("cs2k").lr == raw["selfsup"]["lr"]
+
+
+def test_the_default_schedules_per_experiment():
+    """cs2k keeps the long pose warm-up its Table IV verdicts need; each ablation takes as many pose updates as
+    the bootstrapped run it mirrors (warm-up + joint steps)."""
+    params = load_params(ROOT / "params.yaml")
+    assert params.resolved_bootstrap("cs2k").pose_warmup_steps > params.bootstrap.pose_warmup_steps
+    for exp in ("cs2k", "sn2sn"):
+        boot = params.resolved_bootstrap(exp)
+        assert params.resolved_selfsup(exp).steps == boot.pose_warmup_steps + boot.steps, exp
+
+
+def test_unknown_schedule_key_of_an_experiment_names_itself_and_the_experiment(raw):
+    raw["experiments"]["cs2k"]["bootstrap"] = {"pose_warmup": 900}
+    message = _error(raw)
+    assert "experiments.cs2k.bootstrap.pose_warmup: unknown key" in message and "'pose_warmup_steps'" in message
+    raw["experiments"]["cs2k"]["bootstrap"] = {}
+    raw["experiments"]["sn2sn"]["selfsup"] = {"pose_warmup_steps": 10}  # a bootstrap key, not an ablation one
+    assert "experiments.sn2sn.selfsup.pose_warmup_steps: unknown key" in _error(raw)
+
+
+@pytest.mark.parametrize("key, value, expected", [
+    ("steps", 0, "must be positive, got 0"),
+    ("steps", 1.5, "expected an integer, got 1.5"),
+    ("lr_drop_at", 2.0, "must be in (0, 1], got 2.0"),
+    ("batchnorm", "train", "expected one of ['frozen', 'batch'], got 'train'"),
+])
+def test_an_experiments_schedule_value_is_checked_as_the_top_level_one(raw, key, value, expected):
+    raw["experiments"]["sun2sn"]["bootstrap"] = {key: value}
+    assert f"experiments.sun2sn.bootstrap.{key}: {expected}" in _error(raw)
+
+
+def test_missing_schedule_overrides_are_named(raw):
+    del raw["experiments"]["cs2cs"]["selfsup"]
+    assert "experiments.cs2cs.selfsup: missing key" in _error(raw)
+
+
 def test_unknown_dataset(raw):
     raw["datasets"]["nyu"] = copy.deepcopy(raw["datasets"]["sn"])
     assert "datasets.nyu: unknown dataset; valid datasets are ['cs', 'k', 'sn', 'sun']" in _error(raw)

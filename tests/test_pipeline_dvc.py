@@ -69,8 +69,11 @@ def test_the_run_records_each_stage_wall_time_and_training_speed(project):
     rows = {r["stage"]: r for r in read_rows(project["dir"] / "reports" / "timings.csv")}
     assert set(rows) == set(stages)
     assert all(float(r["wall_s"]) > 0 for r in rows.values())
-    expected_steps = {"supervise_cs": params["supervise"]["steps"], "selfsup_k": params["selfsup"]["steps"],
-                      "bootstrap_cs2k": params["bootstrap"]["steps"] + params["bootstrap"]["pose_warmup_steps"]}
+    cs2k = params["experiments"]["cs2k"]
+    warmup = cs2k["bootstrap"].get("pose_warmup_steps", params["bootstrap"]["pose_warmup_steps"])
+    expected_steps = {"supervise_cs": params["supervise"]["steps"],
+                      "selfsup_k": cs2k["selfsup"].get("steps", params["selfsup"]["steps"]),
+                      "bootstrap_cs2k": params["bootstrap"]["steps"] + warmup}
     for stage, steps in expected_steps.items():  # the loop's steps, warm-up included, and their rate
         assert int(rows[stage]["train_steps"]) == steps and float(rows[stage]["steps_per_s"]) > 0
         assert float(rows[stage]["train_s"]) <= float(rows[stage]["wall_s"])
@@ -140,15 +143,40 @@ def test_every_prepare_and_training_stage_is_saved_to_the_run_cache(project):
     assert {stages[name]["cmd"] for name in slow} <= saved
 
 
-def test_experiment_weight_change_reruns_only_that_experiment(project):
-    """What `-S experiments.cs2k.weights.depth_prior=0.5` changes, as `dvc status` sees it: bootstrap_cs2k alone
-    (its evaluation and the tables follow it through their deps). The -S runs above ran a real experiment."""
+def _status_after(project, change) -> dict:
+    """`dvc status --json` of the committed tiny run after `change(params)` edits params.yaml (then restored)."""
     work, env = project["dir"], project["env"]
     _run(["git", "checkout", "-q", "--", "."], work, env)
     _run(["dvc", "checkout", "-q"], work, env)
     params = yaml.safe_load((work / "params.yaml").read_text())
-    params["experiments"]["cs2k"]["weights"]["depth_prior"] = 0.5
+    change(params)
     (work / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
-    status = json.loads(_run(["dvc", "status", "--json"], work, env))
-    _run(["git", "checkout", "-q", "--", "params.yaml"], work, env)
-    assert status == {"bootstrap_cs2k": [{"changed deps": {"params.yaml": {"experiments.cs2k": "modified"}}}]}
+    try:
+        return json.loads(_run(["dvc", "status", "--json"], work, env))
+    finally:
+        _run(["git", "checkout", "-q", "--", "params.yaml"], work, env)
+
+
+def test_experiment_weight_change_reruns_only_that_experiment(project):
+    """What `-S experiments.cs2k.weights.depth_prior=0.5` changes, as `dvc status` sees it: bootstrap_cs2k alone
+    (its evaluation and the tables follow it through their deps). The -S runs above ran a real experiment."""
+    status = _status_after(project, lambda p: p["experiments"]["cs2k"]["weights"].update(depth_prior=0.5))
+    assert status == {"bootstrap_cs2k": [{"changed deps": {"params.yaml": {"experiments.cs2k.weights": "modified"}}}]}
+
+
+def test_experiment_schedule_change_reruns_only_that_experiments_stage(project):
+    """`-S experiments.cs2k.bootstrap.steps=...` changes bootstrap_cs2k alone (eval_cs2k and tabulate follow
+    through their deps), `-S experiments.cs2k.selfsup.steps=...` selfsup_k alone."""
+    status = _status_after(project, lambda p: p["experiments"]["cs2k"]["bootstrap"].update(steps=3))
+    assert status == {"bootstrap_cs2k": [{"changed deps": {"params.yaml": {"experiments.cs2k.bootstrap": "modified"}}}]}
+    status = _status_after(project, lambda p: p["experiments"]["cs2k"]["selfsup"].update(steps=3))
+    assert status == {"selfsup_k": [{"changed deps": {"params.yaml": {"experiments.cs2k.selfsup": "modified"}}}]}
+
+
+def test_top_level_schedule_change_reruns_the_experiments_that_inherit_it(project):
+    """cs2k sets its own pose warm-up: `-S bootstrap.pose_warmup_steps=...` changes the other three bootstraps;
+    `-S bootstrap.steps=...`, inherited by all, changes all four."""
+    status = _status_after(project, lambda p: p["bootstrap"].update(pose_warmup_steps=3))
+    assert set(status) == {"bootstrap_sn2sn", "bootstrap_sun2sn", "bootstrap_cs2cs"}
+    status = _status_after(project, lambda p: p["bootstrap"].update(steps=3))
+    assert set(status) == {"bootstrap_sn2sn", "bootstrap_sun2sn", "bootstrap_cs2cs", "bootstrap_cs2k"}

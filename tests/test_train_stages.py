@@ -16,9 +16,9 @@ from bss.data.snippets import FORMAT_VERSION, PreparedSplit, SnippetDataset
 from bss.losses import RECON_TERMS, TERM_NAMES, reconstruction_errors
 from bss.nets import CheckpointError, build_model, load_model, save_model
 from bss.train import bootstrap as bootstrap_module
-from bss.train.bootstrap import (PAPER_WIDTH, BootstrapLoss, PoseWarmupLoss, camera_ratio, freeze,
+from bss.train.bootstrap import (PAPER_WIDTH, BootstrapLoss, PoseWarmupLoss, camera_ratio, freeze, teacher_disparity,
                                  smoothness_at_resolution, teacher_focal)
-from bss.train.loop import file_sha256, make_optimizer, train
+from bss.train.loop import Runtime, file_sha256, make_optimizer, train
 from bss.train.supervised import FOCAL_KEY, supervised_loss
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -359,18 +359,49 @@ def test_depth_l1_ignores_pixels_without_depth_or_beyond_dispnets_range():
     assert depth_l1_loss([disp], depth).item() == pytest.approx(0.125)
 
 
-def test_pose_warmup_trains_only_the_pose_net_through_the_teacher_depth(tiny_data):
-    data = SnippetDataset(tiny_data("cs"), "snippets")
+def test_pose_warmup_trains_only_the_pose_net_through_the_teacher_depth(tiny_data, tmp_path):
     models = nets()
     teacher = freeze(copy.deepcopy(models["depth"]))
-    batch = {k: v[None] for k, v in data[0].items() if k in ("images", "K")}
-    total, terms = PoseWarmupLoss(TINY.weights, teacher)({"pose": models["pose"]}, batch)
+    runtime = Runtime(torch.device("cpu"))
+    maps = teacher_disparity(teacher, tiny_data("cs"), 1.3, tmp_path / "maps.npy", runtime, batch_snippets=3)
+    data = SnippetDataset(tiny_data("cs"), "snippets", teacher_disp=maps)
+    with torch.no_grad():  # the maps: the teacher's finest inverse depth of the unaugmented frames, x the scale
+        expected = teacher(data[1]["images"]).disps[0] * 1.3
+    assert torch.allclose(data[1]["teacher_disp"], expected, rtol=1e-3)  # float16
+    batch = {k: v[None] for k, v in data[0].items() if k in ("images", "K", "teacher_disp")}
+    total, terms = PoseWarmupLoss(TINY.weights)({"pose": models["pose"]}, batch)
     assert set(terms) == {"photometric", "ssim", *RECON_TERMS}
     assert total.item() == pytest.approx(TINY.weights.photometric * terms["photometric"].item()
                                          + TINY.weights.ssim * terms["ssim"].item())
     total.backward()
     assert all(p.grad is not None for p in models["pose"].parameters())
     assert all(p.grad is None for p in teacher.parameters())
+
+
+def test_teacher_maps_are_zoomed_cropped_and_mirrored_with_their_frames(tiny_data, tmp_path):
+    """A map that records each pixel's column: after the augmentation it must be the augmented frames' view of
+    it, i.e. what scale_crop and mirror do to depth with the same draws (seeded by (seed, epoch, index))."""
+    from bss.data.snippets import FrameMaps, Sample, mirror, scale_crop
+    import numpy as np
+    plain = SnippetDataset(tiny_data("cs"), "snippets")
+    n, (h, w) = len(plain), (plain.height, plain.width)
+    columns = np.broadcast_to(np.arange(w, dtype=np.float32), (n, 3, h, w))
+    maps = FrameMaps(tmp_path / "columns.npy", (n, 3, h, w)).write(lambda out: out.__setitem__(..., columns))
+    data = SnippetDataset(tiny_data("cs"), "snippets", augment=True, scale_max=1.3, seed=4, flip=0.5,
+                          teacher_disp=maps)
+    flipped = 0
+    for i in range(n):
+        rng = np.random.default_rng([4, 0, i])
+        scale = rng.uniform(1.0, 1.3)
+        h2, w2 = int(round(h * scale)), int(round(w * scale))
+        s = scale_crop(Sample(data.data[i].images, data.data[i].intrinsics, depth=columns[i].copy()), scale,
+                       int(rng.integers(0, w2 - w + 1)), int(rng.integers(0, h2 - h + 1)))
+        if rng.uniform() < 0.5:
+            s, flipped = mirror(s), flipped + 1
+        item = data[i]
+        assert np.array_equal(item["teacher_disp"][:, 0].numpy(), s.depth)
+        assert np.array_equal(item["images"].numpy(), s.images.transpose(0, 3, 1, 2).astype(np.float32) / 255.0)
+    assert 0 < flipped < n  # both cases seen
 
 
 def test_reconstruction_errors_are_zero_for_the_true_warp_of_a_static_scene_and_identity_otherwise():

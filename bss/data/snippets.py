@@ -418,17 +418,49 @@ def mirror(sample: Sample) -> Sample:
     return Sample(flip(sample.images), K, poses, flip(sample.depth), flip(sample.labels))
 
 
+class FrameMaps:
+    """A float16 (N, T, H, W) array of one map per frame of a split (e.g. a frozen teacher's inverse depth),
+    in a file opened read-only on first use in each process, so DataLoader workers share it whatever their start
+    method; `write` fills it once. float16 keeps 3 significant digits, ample for inverse depth."""
+
+    def __init__(self, path: str | Path, shape: tuple[int, int, int, int]):
+        self.path, self.shape, self._map = Path(path), tuple(shape), None
+
+    def write(self, fill: Callable[[np.ndarray], None]) -> "FrameMaps":
+        """fill(out) writes every map into the (N, T, H, W) float16 array `out`; then the file is complete."""
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        out = np.lib.format.open_memmap(self.path, mode="w+", dtype=np.float16, shape=self.shape)
+        fill(out)
+        out.flush()
+        del out
+        self._map = None
+        return self
+
+    def __getitem__(self, index: int) -> np.ndarray:
+        """(T, H, W) float32 of item `index`."""
+        if self._map is None:
+            self._map = np.load(self.path, mmap_mode="r")
+            if self._map.shape != self.shape:
+                raise PreparedDataError(f"{self.path}: holds maps {self._map.shape}, expected {self.shape}")
+        return np.asarray(self._map[index], np.float32)
+
+    def __getstate__(self):
+        return {**self.__dict__, "_map": None}
+
+
 class SnippetDataset(Dataset):
     """Torch view of a prepared split, with random scale-and-crop augmentation (same for all T frames) and,
     with probability `flip`, the snippet's mirror image (:func:`mirror`).
 
     Item dict: images (T, 3, H, W) float in [0, 1]; K (3, 3); labels (T, H, W) long; depth (T, 1, H, W) (only
-    when every item of the split stores it at image size); poses (T, 4, 4) — each when the split has it.
+    when every item of the split stores it at image size); poses (T, 4, 4) — each when the split has it;
+    teacher_disp (T, 1, H, W) when `teacher_disp` (a :class:`FrameMaps` of the unaugmented frames) is given: it
+    is zoomed, cropped and mirrored with the frames, as depth is (inverse depth does not change under a zoom).
     Randomness comes only from (seed, epoch, index), so any worker order gives the same batch contents.
     """
 
     def __init__(self, directory, split: str, augment: bool = False, scale_max: float = 1.15, seed: int = 0,
-                 flip: float = 0.0):
+                 flip: float = 0.0, teacher_disp: FrameMaps | None = None):
         if scale_max < 1.0:
             raise ValueError(f"scale_max must be >= 1, got {scale_max}")
         if not 0.0 <= flip <= 1.0:
@@ -436,6 +468,12 @@ class SnippetDataset(Dataset):
         self.data = PreparedSplit(directory, split)
         self.augment, self.scale_max, self.seed, self.epoch, self.flip = augment, scale_max, seed, 0, flip
         self.height, self.width = self.data.manifest["resolution"]
+        if teacher_disp is not None and (self.data.depth_at_image_size or
+                                         teacher_disp.shape[0] != len(self.data) or
+                                         teacher_disp.shape[2:] != (self.height, self.width)):
+            raise ValueError(f"teacher_disp: expected maps ({len(self.data)}, T, {self.height}, {self.width}) for "
+                             f"split {split!r} of {directory} without depth of its own, got {teacher_disp.shape}")
+        self.teacher_disp = teacher_disp
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
@@ -445,6 +483,8 @@ class SnippetDataset(Dataset):
 
     def __getitem__(self, index: int) -> dict:
         s = self.data[index]
+        if self.teacher_disp is not None:  # rides as the sample's depth through the augmentation
+            s = Sample(s.images, s.intrinsics, s.poses, self.teacher_disp[index], s.labels)
         if self.augment:
             rng = np.random.default_rng([self.seed, self.epoch, index])
             scale = rng.uniform(1.0, self.scale_max)
@@ -457,8 +497,9 @@ class SnippetDataset(Dataset):
                "K": torch.from_numpy(np.asarray(s.intrinsics, np.float32))}
         if s.labels is not None:
             out["labels"] = torch.from_numpy(s.labels.astype(np.int64))
-        if self.data.depth_at_image_size:
-            out["depth"] = torch.from_numpy(np.ascontiguousarray(s.depth, np.float32))[:, None]
+        if self.data.depth_at_image_size or self.teacher_disp is not None:
+            name = "teacher_disp" if self.teacher_disp is not None else "depth"
+            out[name] = torch.from_numpy(np.ascontiguousarray(s.depth, np.float32))[:, None]
         if s.poses is not None:
             out["poses"] = torch.from_numpy(np.asarray(s.poses, np.float32))
         return out

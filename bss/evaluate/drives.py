@@ -7,6 +7,7 @@
   world leaves out of the real pose.
 - A geometry check of the renderer on real motion: with the true depth and poses, the next frame warped onto
   this one (eq. 1) against the unwarped next frame, on the drive's sharpest turns and straightest stretches.
+`stand_in_report` gathers them all for the stage; bss.report.drives writes them as Markdown.
 """
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ import cv2
 import numpy as np
 import torch
 
+from bss.config import ConfigError, Params
 from bss.data import synthetic, trajectories
 from bss.data.synthetic import OutdoorWorld, intrinsics, render
 from bss.evaluate import odometry
@@ -23,6 +25,7 @@ from bss.evaluate.baselines import ConstantVelocity, ZeroMotion
 from bss.geometry import pose_vec2mat
 
 TEST_DRIVES = ("09", "10")
+SPLITS = {"09": "odom_09", "10": "odom_10"}  # the prepared split of each test drive
 CHECK_FRAMES = 8  # turning and straight frames per drive for the warp check
 DEPTH_AGREEMENT = 0.03  # the warp check scores pixels whose source depth agrees with the warped one to 3%
 
@@ -120,3 +123,38 @@ def warp_check(world: OutdoorWorld, height: int, width: int, count: int = CHECK_
                      "unwarped": float(np.mean([e.unwarped for e in errors])),
                      "visible": float(np.mean([e.visible for e in errors]))}
     return out
+
+
+def stand_in_report(params: Params, dataset: str) -> tuple[dict, list]:
+    """Every figure of reports/drives.md for the synthetic road world `datasets.<dataset>` of `params`, and the
+    figure's rows (caption, frames). A real dataset (the paper profile's KITTI) has no stand-in to check: its
+    report says so and its figure is one blank row. Raises ConfigError for a dataset that is no road world."""
+    cfg = params.datasets.get(dataset)
+    if cfg is not None and cfg.source != "synthetic":
+        h, w = cfg.height, cfg.width
+        return ({"dataset": dataset, "source": cfg.source, "stand_in": False},
+                [(f"datasets.{dataset} is real\n({cfg.source}): no stand-in", [np.zeros((h, w, 3), np.uint8)])])
+    if cfg is None or (cfg.options or {}).get("world", dataset) not in synthetic.OUTDOOR:
+        raise ConfigError(f"{params.path}: datasets.{dataset} must be a synthetic road world (k or cs)")
+    world_name = (cfg.options or {}).get("world", dataset)
+    snippet = params.evaluate.ate_snippet
+    report = {"dataset": dataset, "source": "synthetic", "stand_in": True, "height": cfg.height, "width": cfg.width,
+              "ate_snippet": snippet}
+    rows = []
+    for drive in TEST_DRIVES:
+        world = synthetic.sequence_world(world_name, int(cfg.seed), SPLITS[drive])
+        real = trajectories.read_poses(trajectories.POSES_DIR / f"{drive}.txt")
+        report[drive] = {"motion": motion(trajectories.kitti_track(drive)),
+                         "ate_real": trivial_ate(real, snippet),
+                         "ate_stand_in": trivial_ate(stand_in_cameras(world), snippet),
+                         "warp": warp_check(world, cfg.height, cfg.width)}
+        turn = np.abs(np.diff(world.track.heading))
+        speed = np.diff(world.distance)
+        stretch = {"sharpest turn": 1 + int(np.argmax(turn[1:-1])),  # frames f - 1, f, f + 1
+                   "slowest stretch": 1 + int(np.argmin(speed[:-1] + speed[1:]))}
+        for what, f in stretch.items():
+            views, _ = render_views(world, [f - 1, f, f + 1], cfg.height, cfg.width)
+            caption = (f"{drive} {what}\nframes {f - 1}-{f + 1}\n{speed[f]:.2f} m, "
+                       f"{np.degrees(turn[f]):.2f} deg / frame")
+            rows.append((caption, [image for image, _, _ in views]))
+    return report, rows

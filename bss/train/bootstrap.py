@@ -4,8 +4,10 @@ self-supervised-only ablation (Table III).
 - Student: depth and segmentation networks start from the supervised weights; the ego-motion network starts
   fresh. All three train together on unlabeled 3-frame snippets with the seven losses of
   `bss.losses.snippet_loss` (L_sc's geometry is detached inside the loss, so it trains segmentation only).
-- AdapNet++ dropout is off (§III-D); the student's BatchNorm layers normalise with the supervised running
-  statistics (see `freeze_batchnorm_statistics`); DispNet and the pose net have no normalisation layers.
+- AdapNet++ dropout is off (§III-D); the student's BatchNorm layers follow `bootstrap.batchnorm`
+  (:func:`set_student_batchnorm`): the supervised running statistics (`frozen`) or, as the paper's AdapNet++
+  training graph, the batch's statistics with running averages for evaluation (`batch`); DispNet and the pose
+  net have no normalisation layers.
 - Teacher: copies of the supervised networks, frozen (eval mode: running BatchNorm statistics, no dropout;
   requires_grad off; run under torch.no_grad). Its predictions are computed on the fly, not precomputed:
   the snippets are randomly scaled and cropped anew every epoch (seeded by (seed, epoch, index)), the priors
@@ -23,18 +25,19 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
+import numpy as np
 import torch
 from torch import nn
 
 from bss.config import BootstrapConfig, LossWeights, ModelsConfig, NetConfig, PoseScheduleConfig, ScheduleConfig
-from bss.data.snippets import MANIFEST, PreparedSplit, SnippetDataset, read_manifest
+from bss.data.snippets import MANIFEST, FrameMaps, PreparedSplit, SnippetDataset, read_manifest
 from bss.fused_losses import pixel_loss_path
 from bss.losses import SnippetTerms, snippet_loss, view_synthesis_terms
 from bss.nets import build_model, load_model, save_model, to_device
 from bss.train.supervised import FOCAL_KEY
 from bss.train.loop import (TrainResult, close_runtime, config_fingerprint, file_record, file_sha256, finish_state,
                             init_runtime, run_record, state_dir_for, train, write_json)
-from bss.train.runtime import in_fp32
+from bss.train.runtime import autocast, in_fp32
 
 TEACHER_FILES = {"depth": "teacher_depth.pt", "seg": "teacher_seg.pt"}
 STUDENT_FILES = {"depth": "depth.pt", "seg": "seg.pt"}
@@ -173,31 +176,56 @@ class BootstrapLoss:
 
 @dataclass
 class PoseWarmupLoss:
-    """Pose warm-up before the joint stage 2: L_pho + L_SSIM (eqs. 2-3) through the frozen teacher's depth, the
-    outlier mask fixed at 1, so that only the fresh ego-motion net learns.
+    """Pose warm-up before the joint stage 2: L_pho + L_SSIM (eqs. 2-3) through the frozen teacher's finest
+    inverse depth, the outlier mask fixed at 1, so that only the fresh ego-motion net learns.
 
     Why: the paper is silent on how the pose net starts. From random initialisation its translations stay
     near 0 for hundreds of steps, and with no motion the warp does not depend on depth, so the joint stage
     only smooths the student's depth toward a constant (measured on cs2k: AbsRel 0.31 -> 0.45). With the
     teacher's metric depth the photometric error alone pins down metric motion.
-    nets: {"pose"}; batch as BootstrapLoss. Returns (total, {"photometric", "ssim", "recon_error", "recon_identity"}).
+    The teacher's depth comes with the batch (`teacher_disp`, :func:`teacher_disparity`: computed once per
+    unaugmented frame, then zoomed, cropped and mirrored with it), at its finest scale only: the coarser scales
+    are a depth net's training device, and with the depth frozen they add cost and no information.
+    nets: {"pose"}; batch as BootstrapLoss plus teacher_disp (B, 3, 1, H, W). Returns (total, {"photometric",
+    "ssim", "recon_error", "recon_identity"}).
     """
 
     weights: Any
-    teacher_depth: nn.Module
-    teacher_scale: float = 1.0  # as BootstrapLoss's
 
     def __call__(self, nets: Mapping[str, nn.Module], batch: dict) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        frames = batch["images"]
-        with torch.no_grad():
-            disp, _, _ = predict(self.teacher_depth, None, frames)
-            disp = [d * self.teacher_scale for d in disp]
+        frames, disp = batch["images"], batch["teacher_disp"]
         poses = nets["pose"](frames)
         with in_fp32(frames.device):  # as BootstrapLoss
-            terms = view_synthesis_terms(SnippetTerms(images=frames, K=batch["K"], disp=disp,
-                                                      mask=[torch.ones_like(d) for d in disp], poses=poses),
-                                         diagnostics=True)
+            terms = view_synthesis_terms(SnippetTerms(images=frames, K=batch["K"], disp=[disp],
+                                                      mask=[torch.ones_like(disp)], poses=poses), diagnostics=True)
             return self.weights.photometric * terms["photometric"] + self.weights.ssim * terms["ssim"], terms
+
+
+def teacher_disparity(teacher_depth: nn.Module, data_dir: Path, teacher_scale: float, path: Path, runtime,
+                      batch_snippets: int = 16) -> FrameMaps:
+    """The frozen teacher's finest inverse depth x `teacher_scale` of every frame of the unaugmented "snippets"
+    split of `data_dir`, written to `path` (a float16 (N, 3, H, W) file, :class:`bss.data.snippets.FrameMaps`).
+
+    One forward per frame for the whole warm-up instead of one per frame and step; the warm-up's augmentation
+    then moves the maps with the frames. Each process of a torchrun job computes its own file.
+    """
+    frames = SnippetDataset(data_dir, "snippets")
+    n, (h, w) = len(frames), (frames.height, frames.width)
+
+    def fill(out: np.ndarray) -> None:
+        with torch.no_grad(), autocast(runtime):
+            for start in range(0, n, batch_snippets):
+                stop = min(start + batch_snippets, n)
+                images = torch.stack([frames[i]["images"] for i in range(start, stop)]).to(runtime.device)
+                disp = predict(teacher_depth, None, images)[0][0] * teacher_scale  # (b, 3, 1, H, W)
+                out[start:stop] = disp[:, :, 0].float().cpu().numpy()
+
+    return FrameMaps(path, (n, 3, h, w)).write(fill)
+
+
+# torch's momentum of the running averages in `batch` mode: AdapNet++'s network_base.batch_norm uses TF's
+# moving-average decay 0.99, i.e. running = 0.99 running + 0.01 batch.
+BATCH_STATISTICS_MOMENTUM = 0.01
 
 
 def freeze_batchnorm_statistics(net: nn.Module) -> None:
@@ -210,6 +238,23 @@ def freeze_batchnorm_statistics(net: nn.Module) -> None:
     for module in net.modules():
         if isinstance(module, nn.modules.batchnorm._BatchNorm):
             module.eval()
+
+
+def set_student_batchnorm(net: nn.Module, mode: str) -> None:
+    """The student's BatchNorm for `bootstrap.batchnorm`: `frozen` (:func:`freeze_batchnorm_statistics`) or
+    `batch`: training mode, each step normalising with its batch's statistics (all frames of the batch's
+    snippets, on each process its own batch; DDP's broadcast_buffers keeps rank 0's running averages on
+    every rank) while the running averages move at BATCH_STATISTICS_MOMENTUM toward the video's statistics;
+    evaluation and the saved checkpoint use those averages. The prior losses then start above 0."""
+    if mode == "frozen":
+        freeze_batchnorm_statistics(net)
+        return
+    if mode != "batch":
+        raise ValueError(f"batchnorm: expected 'frozen' or 'batch', got {mode!r}")
+    for module in net.modules():
+        if isinstance(module, nn.modules.batchnorm._BatchNorm):
+            module.train()
+            module.momentum = BATCH_STATISTICS_MOMENTUM
 
 
 def freeze_checkpoint(checkpoint_dir: str | Path, out_dir: str | Path, dataset: str) -> dict[str, Any]:
@@ -240,24 +285,29 @@ def _schedule_kwargs(schedule: PoseScheduleConfig) -> dict[str, Any]:
             "workers": schedule.workers, "lr_drop_at": schedule.lr_drop_at}
 
 
-def warm_up_pose(pose: nn.Module, teacher_depth: nn.Module, data: SnippetDataset, *, schedule: BootstrapConfig,
+def warm_up_pose(pose: nn.Module, teacher_depth: nn.Module, data_dir: Path, *, schedule: BootstrapConfig,
                  weights: LossWeights, teacher_scale: float, seed: int, state_dir: Path, live_dir: Path | None,
                  runtime, config: Mapping, desc: str, progress: bool) -> TrainResult:
     """Train the fresh pose net alone for `schedule.pose_warmup_steps` steps at `schedule.pose_lr` with
-    :class:`PoseWarmupLoss`, resumable like any stage (state in `<state_dir>/pose_warmup`).
+    :class:`PoseWarmupLoss`, resumable like any stage (state in `<state_dir>/pose_warmup`), on the snippets with
+    the teacher's inverse depth (:func:`teacher_disparity`, kept in `<state_dir>`).
 
     Its data order is seeded apart from the joint stage's (seed + 1), so the two phases do not start alike.
     """
-    return train({"pose": pose}, PoseWarmupLoss(weights, teacher_depth, teacher_scale), data,
+    maps = teacher_disparity(teacher_depth, data_dir, teacher_scale,
+                             state_dir / f"teacher_disp.rank{runtime.rank}.npy", runtime)
+    data = _snippets(data_dir, schedule, seed, teacher_disp=maps)
+    return train({"pose": pose}, PoseWarmupLoss(weights), data,
                  **{**_schedule_kwargs(schedule), "steps": schedule.pose_warmup_steps}, lr=schedule.pose_lr,
                  seed=seed + 1, state_dir=state_dir / "pose_warmup", live_dir=live_dir, runtime=runtime,
                  fingerprint=config_fingerprint({**config, "phase": "pose_warmup"}), desc=f"{desc} pose warm-up",
                  progress=progress)
 
 
-def _snippets(data_dir: Path, schedule: PoseScheduleConfig, seed: int) -> SnippetDataset:
+def _snippets(data_dir: Path, schedule: PoseScheduleConfig, seed: int, teacher_disp: FrameMaps | None = None
+              ) -> SnippetDataset:
     data = SnippetDataset(data_dir, "snippets", augment=True, scale_max=schedule.scale_max, seed=seed,
-                          flip=schedule.flip)
+                          flip=schedule.flip, teacher_disp=teacher_disp)
     frames = data[0]["images"].shape[0]
     if frames != 3:
         raise ValueError(f"{data_dir}: split 'snippets' holds {frames}-frame snippets; this stage needs 3")
@@ -297,8 +347,9 @@ def run_bootstrap(*, exp: str, data_dir: str | Path, init_dir: str | Path, teach
     focal = teacher_focal(teacher_meta, teacher_dir / TEACHER_FILES["depth"])
     teacher_scale = camera_ratio(focal, data_dir)
     teacher_seg = freeze(load_model(teacher_dir / TEACHER_FILES["seg"], "adapnet", seg_cfg)[0])
+    seg.train()
     seg.set_dropout(False)  # paper §III-D: S must be at its best inside L_sc
-    freeze_batchnorm_statistics(seg)
+    set_student_batchnorm(seg, schedule.batchnorm)
     data = _snippets(data_dir, schedule, seed)
     weights, smoothness_scale = smoothness_at_resolution(weights, data_dir)
     runtime = init_runtime(device, precision)
@@ -313,7 +364,11 @@ def run_bootstrap(*, exp: str, data_dir: str | Path, init_dir: str | Path, teach
             "init": {name: file_record(init_dir / f) for name, f in STUDENT_FILES.items()},
             "teacher": json.loads((teacher_dir / TEACHER_JSON).read_text()),
             "dropout": "off in the student (AdapNet++ set_dropout(False))",
-            "batchnorm": "student normalises with the supervised running statistics; affine parameters train",
+            "batchnorm": {"frozen": "student normalises with the supervised running statistics; affine parameters "
+                                    "train",
+                          "batch": f"student normalises with each batch's statistics; running averages at momentum "
+                                   f"{BATCH_STATISTICS_MOMENTUM} for evaluation; affine parameters train"
+                          }[schedule.batchnorm],
             "smoothness_scale": smoothness_scale,
             "consistency_losses_at": "input resolution",
             "consistency_losses_by": pixel_loss_path(runtime.device),
@@ -325,7 +380,7 @@ def run_bootstrap(*, exp: str, data_dir: str | Path, init_dir: str | Path, teach
             write_json(out_dir / "config.json", {**config, **run_record(runtime, schedule.workers)})
         state_dir = state_dir_for(out_dir)
         if schedule.pose_warmup_steps:
-            warm_up_pose(pose, teacher_depth, data, schedule=schedule, weights=weights, teacher_scale=teacher_scale,
+            warm_up_pose(pose, teacher_depth, data_dir, schedule=schedule, weights=weights, teacher_scale=teacher_scale,
                          seed=seed, state_dir=state_dir,
                          live_dir=None if live_dir is None else Path(live_dir) / "pose_warmup", runtime=runtime,
                          config=config, desc=f"bootstrap_{exp}", progress=progress)
