@@ -1,6 +1,6 @@
 # Two commands on a fresh machine:  `make repro` (the main job)  and  `make test` (the test suite).
 # TORCH_SPEC picks the torch build: the default is the CPU build; a CUDA user passes their own, e.g.
-#   make repro TORCH_SPEC="torch==2.13.0 --index-url <your CUDA wheel index>"
+#   make repro TORCH_SPEC="torch==2.13.0 --index-url https://download.pytorch.org/whl/cu128"
 TORCH_SPEC ?= torch==2.13.0
 PYTHON ?= python3
 VENV := .venv
@@ -19,8 +19,13 @@ setup:
 	fi
 
 repro: setup
-	@start=$$(date +%s); dvc repro && python -m bss.report.timings && \
-	echo "Done in $$(( $$(date +%s) - start )) s (stages that ran: reports/timings.csv). Tables: reports/tables/ (all four in reports/README.md); figures: reports/figures/"
+	@start=$$(date +%s); dvc repro && python -m bss.report.timings && python -m bss.report.documents && \
+	echo "Done in $$(( $$(date +%s) - start )) s (stages that ran: reports/timings.md). Tables: reports/tables/ (all four in reports/README.md); figures: reports/figures/"
+
+# The blocks of README.md and docs/ that state what the reports measured (bss/report/documents.py).
+.PHONY: docs
+docs: setup
+	python -m bss.report.documents
 
 # Two pytest workers, each taking whole files (--dist loadfile: a module's fixtures stay in one process). Much of
 # the suite waits on process start-up and DVC, one core at a time, so two workers finish it ~1.6x sooner on
@@ -58,12 +63,12 @@ gpu-check: setup
 SEEDS ?= 1 2
 .PHONY: seeds
 seeds: setup
-	python -m stages.seeds --seeds $(SEEDS)
+	python -m stages.seeds --seeds $(SEEDS) && python -m bss.report.documents
 
-# The paper's configuration on this machine (issue 21): every stage through `dvc repro` with profiles/paper.yaml on
+# The paper's configuration on the CPU: every stage through `dvc repro` with profiles/paper.yaml on
 # full-size fixtures in the real layouts (only step counts, split caps and checkpoint cadence overridden), then
 # reports/scale.md and reports/scale.csv: per stage peak memory, seconds per step, prepared bytes per item, and the
-# full paper profile extrapolated (disk, CPU hours, GPU hours from reports/gpu.json). About 25 min on 2 cores.
+# full paper profile extrapolated (disk, CPU hours, GPU hours from reports/gpu.json); its wall time is in reports/scale.md.
 .PHONY: paper-dryrun
 paper-dryrun: setup
 	python -m bench.paper_dryrun

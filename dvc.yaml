@@ -1,4 +1,4 @@
-# The experiment graph (DESIGN.md): prepare -> supervise -> freeze -> bootstrap / selfsup -> eval -> tabulate.
+# The experiment graph (README.md, "The graph"): prepare -> supervise -> freeze -> bootstrap / selfsup -> eval -> tabulate.
 # Stage names are literal so that users type `dvc repro eval_cs2k` (foreach would name it eval@cs2k).
 # Each stage declares exactly the params it reads (tests/test_pipeline_dvc.py holds it to that): a loss weight or
 # schedule key an experiment overrides is declared under experiments.<exp>, one it inherits under weights.<name>,
@@ -111,7 +111,7 @@ stages:
   selfsup_k:
     cmd: python -m stages.selfsup --exp cs2k --data data/prepared/k --out models/selfsup_k --live reports/live/selfsup_k --curves reports/figures/training/selfsup_k.png
     deps: [stages/selfsup.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/k]
-    params: [seed, device, precision, reproducible, models.dispnet, models.posenet, selfsup.batch_size, selfsup.lr, selfsup.pose_lr, selfsup.scale_max, selfsup.flip, selfsup.lr_drop_at, selfsup.checkpoint_every, selfsup.log_every, selfsup.workers, experiments.cs2k.selfsup, weights.photometric, weights.ssim, experiments.cs2k.weights.smoothness, experiments.cs2k.weights.outlier]
+    params: [seed, device, precision, reproducible, models.dispnet, models.posenet, selfsup, experiments.cs2k.selfsup, weights.photometric, weights.ssim, experiments.cs2k.weights.smoothness, experiments.cs2k.weights.outlier]
     outs: [models/selfsup_k]
     metrics: [reports/live/selfsup_k/metrics.json: {cache: false}]
     plots: [reports/live/selfsup_k/plots/metrics: {cache: false, x: step}, reports/figures/training/selfsup_k.png: {cache: false}]

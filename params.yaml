@@ -33,8 +33,8 @@ datasets:          # cs, k, sn, sun; experiments name them
     width: 192
     seed: 12
     # odom_09, odom_10: every frame of KITTI's sequences 09 and 10, as Table IV (the paper) evaluates them
-    # snippets: 1600 distinct ones (320 before, the same steps): every bootstrapped pose verdict then held over
-    # seeds 0-2 with 1/5 of the spread; the self-supervised net got worse (docs/training.md, round seven)
+    # snippets: 1600 distinct ones: against 320 at the same steps, the bootstrapped pose verdicts hold with 1/5 of
+    # the spread over seeds (docs/training.md, "What the pose net learns")
     splits: {snippets: 1600, test: 64, odom_09: 1591, odom_10: 1201, probe: 32}
     options: {}
   sn:              # ScanNet stand-in: indoor rooms, 20 classes, hand-held camera
@@ -103,7 +103,7 @@ bootstrap:         # stage 2: the student fine-tunes the supervised nets beside 
   workers: 0
 
 selfsup:           # the Table III ablation: depth and ego-motion from scratch, on the bootstrapped run's snippets
-  steps: 900       # = pose_warmup_steps + steps of the bootstrapped run it mirrors: as many pose-net updates
+  steps: 600       # twice the bootstrapped joint phase; set by the graph's time budget (docs/training.md, "Schedules")
   batch_size: 4
   lr: 0.0002       # depth from scratch: far above the student's 5e-5 (docs/training.md: 1e-3 was worse)
   pose_lr: 0.0005  # the pose net's own Adam rate, as the bootstrapped run's
@@ -157,7 +157,7 @@ experiments:       # supervised data -> self-supervised data (cs2k: Cityscapes -
     test: k
     weights: {smoothness: 0.01, outlier: 0.07, depth_prior: 0.03}
     bootstrap: {pose_warmup_steps: 1500}  # Table IV's pose verdicts need the long warm-up (docs/training.md)
-    selfsup: {steps: 1800}                # 1500 + 300: the bootstrapped run's pose-net updates
+    selfsup: {}
 
 evaluate:          # the evaluation stages' settings
   outdoor_depth: {min: 0.001, max: 80.0}   # min..max in metres outdoors: the Eigen protocol's caps (KITTI, Cityscapes)

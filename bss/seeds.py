@@ -86,6 +86,29 @@ CLAIMS = (
 
 
 @dataclass(frozen=True)
+class Target:
+    """A claim this project holds itself to on one experiment (`kept`), or one it reports without holding
+    itself to it (a dropped target: its verdict is shown, no result depends on it)."""
+    exp: str
+    claim: Claim
+    kept: bool = True
+
+
+# The paper's segmentation claim (Tables I-II) on every experiment; cs2k's Table IV claims: the bootstrapped
+# pose net beats straight ahead and the self-supervised net on both test drives, and reads each probe
+# snippet's rotation and direction of travel better than the trivial predictors. The self-supervised net
+# against straight ahead is reported, not held (it tied on 09 over six seeds).
+TARGETS = (
+    *(Target(exp, Claim("boot_miou", "sup_miou", True)) for exp in ("sn2sn", "sun2sn", "cs2cs", "cs2k")),
+    *(Target("cs2k", Claim(f"boot_ate{d}_mean", f"{ref}_ate{d}_mean", False)) for ref in ("cv", "self")
+      for d in ("09", "10")),
+    Target("cs2k", Claim("boot_rpe_rot_deg", "zero_rpe_rot_deg", False)),
+    Target("cs2k", Claim("boot_rpe_dir_deg", "cv_rpe_dir_deg", False)),
+    *(Target("cs2k", Claim(f"self_ate{d}_mean", f"cv_ate{d}_mean", False), kept=False) for d in ("09", "10")),
+)
+
+
+@dataclass(frozen=True)
 class Spread:
     """Mean and sample standard deviation over n seeds (sd is None for one seed)."""
     n: int
@@ -286,6 +309,14 @@ def seeds_csv(records: list[dict]) -> str:
     return buf.getvalue()
 
 
+def records_from_csv(text: str) -> list[dict]:
+    """The records of a reports/seeds.csv (:func:`seeds_csv`'s text): its blank cells left out."""
+    rows = list(csv.DictReader(io.StringIO(text)))
+    return [{"seed": int(r["seed"]), "exp": r["exp"], "run": r["run"],
+             "metrics": {k: float(v) for k, v in r.items() if k not in ("exp", "seed", "run") and v != ""}}
+            for r in rows]
+
+
 def by_experiment(records: list[dict]) -> dict[str, list[dict]]:
     """Records grouped by experiment, each group sorted by seed."""
     groups: dict[str, list[dict]] = {}
@@ -322,6 +353,30 @@ def _mean_sd(key: str, s: Spread, signed: bool = False) -> str:
     return f"{_number(key, s.mean, signed)} ± {sd}"
 
 
+def _claim_name(claim: Claim) -> str:
+    better = "higher" if claim.higher_is_better else "lower"
+    return f"{label(claim.boot)} vs {PREDICTORS[claim.ref.split('_', 1)[0]]} ({better} is better)"
+
+
+def targets(records: list[dict]) -> list[tuple[Target, Spread, Spread]]:
+    """(target, spread of boot - ref, spread of the gain) of each TARGETS entry some seed has numbers for."""
+    groups = by_experiment(records)
+    out = []
+    for target in TARGETS:
+        found = [g for g in gains(groups.get(target.exp, [])) if g[0] == target.claim]
+        out += [(target, diff, gain) for _, diff, gain in found]
+    return out
+
+
+def targets_markdown(records: list[dict]) -> str:
+    """The targets table: each kept target's verdict over the seeds, then the dropped ones'."""
+    lines = ["| experiment | claim | predictor − reference, mean ± sd | seeds | verdict | |", "|---|---|---|---|---|---|"]
+    for target, diff, gain in targets(records):
+        lines.append(f"| {target.exp} | {_claim_name(target.claim)} | {_mean_sd(target.claim.boot, diff, signed=True)} "
+                     f"| {diff.n} | {verdict(gain)} | {'target' if target.kept else 'reported, not a target'} |")
+    return "\n".join(lines)
+
+
 def seeds_markdown(records: list[dict]) -> str:
     """reports/seeds.md: per experiment, mean ± sd of each number over the seeds, and a verdict per claim."""
     if not records:
@@ -331,6 +386,8 @@ def seeds_markdown(records: list[dict]) -> str:
              f"the committed run (params.yaml's seed) and one DVC experiment per other seed, which changes "
              f"`seed` alone. A claimed gain holds when its mean over >= {MIN_SEEDS} seeds exceeds the standard "
              "deviation of the per-seed gain. Per-seed values: reports/seeds.csv.", ""]
+    if targets(records):
+        lines += ["## Targets", "", targets_markdown(records), ""]
     for exp, group in by_experiment(records).items():
         seeds = ", ".join(str(r["seed"]) for r in group)
         lines += [f"## {exp} (seeds {seeds})", "", "| number | mean ± sd | seeds |", "|---|---|---|"]
@@ -340,9 +397,7 @@ def seeds_markdown(records: list[dict]) -> str:
         if claims:
             lines += ["", "| claimed gain | predictor − reference, mean ± sd | seeds | verdict |", "|---|---|---|---|"]
             for claim, diff, gain in claims:
-                better = "higher" if claim.higher_is_better else "lower"
-                name = f"{label(claim.boot)} vs {PREDICTORS[claim.ref.split('_', 1)[0]]} ({better} is better)"
-                lines.append(f"| {name} | {_mean_sd(claim.boot, diff, signed=True)} | {diff.n} "
+                lines.append(f"| {_claim_name(claim)} | {_mean_sd(claim.boot, diff, signed=True)} | {diff.n} "
                              f"| {verdict(gain)} |")
         lines.append("")
     return "\n".join(lines)

@@ -114,7 +114,7 @@ experiments:
            bootstrap: {batchnorm: batch}, selfsup: {}}
   cs2cs: {supervised: cs, video: cs, test: cs, weights: {smoothness: 0.07}, bootstrap: {}, selfsup: {}}
   cs2k: {supervised: cs, video: k, test: k, weights: {smoothness: 0.01, outlier: 0.07, depth_prior: 0.03},
-         bootstrap: {pose_warmup_steps: 2000}, selfsup: {steps: 100000}}
+         bootstrap: {pose_warmup_steps: 2000}, selfsup: {}}
 
 evaluate:
   outdoor_depth: {min: 0.001, max: 80.0}

@@ -127,7 +127,7 @@ experiments:       # supervised data -> self-supervised data, tested on `test`
     test: k
     weights: {smoothness: 0.01, outlier: 0.07, depth_prior: 0.03}
     bootstrap: {pose_warmup_steps: 3}
-    selfsup: {steps: 5}
+    selfsup: {}
 
 evaluate:
   outdoor_depth: {min: 0.001, max: 80.0}   # Eigen protocol caps (KITTI, Cityscapes)

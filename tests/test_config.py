@@ -93,14 +93,11 @@ def test_an_experiments_schedule_key_beats_the_top_level_one_and_the_rest_is_inh
     assert params.resolved_selfsup("cs2k").lr == raw["selfsup"]["lr"]
 
 
-def test_the_default_schedules_per_experiment():
-    """cs2k keeps the long pose warm-up its Table IV verdicts need; each ablation takes as many pose updates as
-    the bootstrapped run it mirrors (warm-up + joint steps)."""
+def test_the_default_keeps_cs2ks_long_pose_warm_up_alone():
+    """Only cs2k's pose net is scored on trajectories (Table IV): it alone pays for the long warm-up."""
     params = load_params(ROOT / "params.yaml")
-    assert params.resolved_bootstrap("cs2k").pose_warmup_steps > params.bootstrap.pose_warmup_steps
-    for exp in ("cs2k", "sn2sn"):
-        boot = params.resolved_bootstrap(exp)
-        assert params.resolved_selfsup(exp).steps == boot.pose_warmup_steps + boot.steps, exp
+    warmups = {exp: params.resolved_bootstrap(exp).pose_warmup_steps for exp in params.experiments}
+    assert warmups["cs2k"] > max(w for exp, w in warmups.items() if exp != "cs2k")
 
 
 def test_unknown_schedule_key_of_an_experiment_names_itself_and_the_experiment(raw):

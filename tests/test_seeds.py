@@ -218,6 +218,23 @@ class TestTables:
                 "| 0.3000 ± 0.1000 | 3 |") in md
         assert "| bootstrapped mean IoU (%) vs supervised (higher is better) | +0.00 ± 0.10 | 3 | does not hold |" in md
 
+    def test_targets_come_first_with_their_verdicts_and_the_dropped_ones_marked(self):
+        # cs2k's pose targets over 3 seeds: boot ATE 09 0.03, 0.02, 0.04 against straight ahead's 0.04 (gain
+        # 0.01, 0.02, 0: mean 0.01 = sd: does not hold); the self-supervised net 0.05, 0.06, 0.07 (a dropped target)
+        group = [record(s, "cs2k", sup_miou=20.0, boot_miou=21.0 + s, boot_ate09_mean=b, self_ate09_mean=f,
+                        cv_ate09_mean=0.04) for s, (b, f) in enumerate([(0.03, 0.05), (0.02, 0.06), (0.04, 0.07)])]
+        md = seeds.seeds_markdown(group)
+        table = md.split("## Targets")[1].split("## cs2k")[0]
+        assert ("| cs2k | bootstrapped mean IoU (%) vs supervised (higher is better) | +2.00 ± 1.00 | 3 "
+                "| holds: mean gain > sd | target |") in table
+        assert ("| cs2k | bootstrapped ATE 09 vs constant velocity (lower is better) | -0.0100 ± 0.0100 | 3 "
+                "| does not hold | target |") in table
+        assert ("| cs2k | bootstrapped ATE 09 vs self-supervised (lower is better) | -0.0300 ± 0.0100 | 3 "
+                "| holds: mean gain > sd | target |") in table
+        assert ("| cs2k | self-supervised ATE 09 vs constant velocity (lower is better) | +0.0200 ± 0.0100 | 3 "
+                "| does not hold | reported, not a target |") in table
+        assert "ATE 10" not in table and "sn2sn" not in table  # no numbers, no row
+
     def test_markdown_needs_records(self):
         with pytest.raises(ValueError, match="no seed records"):
             seeds.seeds_markdown([])

@@ -87,3 +87,17 @@ def test_each_row_records_peak_memory(tmp_path):
     assert float(row["peak_rss_mib"]) == pytest.approx(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                                                        abs=1) and float(row["peak_rss_mib"]) > 100
     assert float(row["worker_peak_rss_mib"]) > 380
+
+
+def test_the_total_is_scaled_to_the_budgets_machine_by_supervise_cs_rate(tmp_path):
+    """Stage walls 100 + 300 s on a machine where supervise_cs trains at 7.74 steps/s, twice the reference
+    3.87: the budget's machine would have taken 800 s."""
+    path = tmp_path / "timings.csv"
+    timings.note_training(600, 600 / 7.74, 2)
+    timings.record_stage("supervise_cs", 100.0, path)
+    timings.record_stage("bootstrap_cs2k", 300.0, path)
+    rows = timings.read_rows(path)
+    assert timings.scaled_total_s(rows) == pytest.approx(400 * 7.74 / timings.REFERENCE_STEPS_PER_S, rel=1e-3)
+    assert "| **total scaled to supervise_cs at 3.87 steps/s** | 800.0 (13.3 min) |" in timings.table(rows)
+    assert "400 s (6.7 min) of stage walls" in timings.summary(rows) and ": 800 s (13.3 min)" in timings.summary(rows)
+    assert timings.scaled_total_s(rows[1:]) is None  # no supervise_cs row: nothing to scale by

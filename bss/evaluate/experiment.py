@@ -30,7 +30,7 @@ from bss.evaluate import odometry
 from bss.evaluate.baselines import ConstantDepth, ConstantVelocity, ZeroMotion
 from bss.evaluate.segmentation import SegmentationMeter, eval_spec, iou_from_confusion, pair_counts
 from bss.geometry import pose_vec2mat
-from bss.io import write_text_atomic
+from bss.io import read_json, write_text_atomic
 from bss.nets import load_model, to_device
 from bss.report import figures
 
@@ -122,7 +122,15 @@ def evaluate_experiment(exp: str, data_dir, folders: Mapping[str, Path | None], 
             info["figures"] += section.figures
             info["checkpoints"].update(section.checkpoints)
             info["widths"].update(section.widths)
+    info["training"] = {name: training_record(Path(folder)) for name, folder in folders.items()
+                        if folder is not None and (Path(folder) / "config.json").is_file()}
     return metrics, info
+
+
+def training_record(folder: Path) -> dict:
+    """What info.json keeps of a training stage's config.json: its stage, schedule and (stage 2) BatchNorm mode."""
+    config = read_json(folder / "config.json", "training config")
+    return {key: config[key] for key in ("stage", "schedule", "batchnorm") if key in config}
 
 
 def evaluate_segmentation(s: Setting, folders: Mapping[str, Path | None]) -> Section:

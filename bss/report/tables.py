@@ -61,8 +61,11 @@ def describe_data(exp: str, info: dict) -> str:
     kind = f"synthetic stand-in for {name}" if data.get("source") == "synthetic" else \
         f"real {name} ({data.get('source')})"
     widths = ", ".join(f"{arch} {w:g}" for arch, w in sorted(info.get("widths", {}).items()))
+    boot = info.get("training", {}).get("boot", {}).get("schedule", {})
+    stage2 = (f"; stage 2: {boot['pose_warmup_steps']} pose warm-up + {boot['steps']} joint steps, student "
+              f"BatchNorm {boot['batchnorm']}" if "batchnorm" in boot else "")
     return (f"{exp}: {kind}, {data.get('width')}x{data.get('height')} (WxH), "
-            f"{data.get('n_test', '?')} test images; model widths: {widths or 'unknown'}")
+            f"{data.get('n_test', '?')} test images; model widths: {widths or 'unknown'}{stage2}")
 
 
 def _num(value, digits):

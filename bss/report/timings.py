@@ -8,7 +8,12 @@ the experiment's own copy, whose timings belong to that experiment. The training
 steps, their seconds and its CPU thread count (`note_training`) so that training stages report steps/s beside the wall
 time. The file is in git but no DVC output: its numbers change with every machine and every run, while the
 stages' outputs do not (so after a faithful `dvc repro` it is the one file `git status` shows changed).
-`python -m bss.report.timings` prints it as a table with the total (`make repro` does so at the end).
+`python -m bss.report.timings` prints it as a table with the total and writes that to reports/timings.md
+(`make repro` does so at the end).
+
+Machines of one kind differ by up to 2.5x, so a run's total is also given scaled to the budget's machine: the
+sum of the stage walls x supervise_cs's steps/s in this run / REFERENCE_STEPS_PER_S, the rate of supervise_cs
+on the slower kind of the project's 2-core machines, where the default graph's budget (BUDGET_S) is set.
 """
 from __future__ import annotations
 
@@ -25,6 +30,9 @@ from bss.cpu_pins import machine_record
 from bss.io import write_text_atomic
 
 TIMINGS = Path("reports/timings.csv")
+TIMINGS_MD = Path("reports/timings.md")
+REFERENCE_STAGE, REFERENCE_STEPS_PER_S = "supervise_cs", 3.87  # the slower machine kind (module docstring)
+BUDGET_S = 2100  # the default graph's stage walls, scaled to that machine: 35 min
 COLUMNS = ("stage", "finished_utc", "wall_s", "train_steps", "train_s", "steps_per_s", "cpu_threads", "peak_rss_mib",
            "worker_peak_rss_mib", "machine", "cpu_model", "numpy_simd", "torch_simd",
            "cpu_pins")  # the last four: bss.cpu_pins.machine_record
@@ -102,6 +110,27 @@ def record_dvc_stage(wall_s: float) -> Path | None:
     return record_stage(stage, wall_s, Path.cwd() / TIMINGS)
 
 
+def total_s(rows: list[dict[str, str]]) -> float:
+    return sum(float(r["wall_s"]) for r in rows)
+
+
+def scaled_total_s(rows: list[dict[str, str]]) -> float | None:
+    """The stage walls' sum scaled to REFERENCE_STEPS_PER_S (module docstring); None without a timed
+    REFERENCE_STAGE row."""
+    rate = next((r["steps_per_s"] for r in rows if r["stage"] == REFERENCE_STAGE), "")
+    return total_s(rows) * float(rate) / REFERENCE_STEPS_PER_S if rate else None
+
+
+def summary(rows: list[dict[str, str]]) -> str:
+    """One paragraph: the measured total with its machine and reference rate, and the scaled total."""
+    rate = next(r["steps_per_s"] for r in rows if r["stage"] == REFERENCE_STAGE)
+    cpus = ", ".join(sorted({f"{r['cpu_model']} ({r['machine']})" for r in rows}))
+    scaled = scaled_total_s(rows)
+    return (f"{total_s(rows):.0f} s ({total_s(rows) / 60:.1f} min) of stage walls on {cpus}, where "
+            f"{REFERENCE_STAGE} trained at {rate} steps/s; scaled to {REFERENCE_STEPS_PER_S} steps/s (the slower "
+            f"machine kind): {scaled:.0f} s ({scaled / 60:.1f} min), against a budget of {BUDGET_S} s.")
+
+
 def table(rows: list[dict[str, str]]) -> str:
     """Markdown table of the rows in the file's (pipeline) order, each stage's share of the total, the total."""
     lines = ["| stage | wall (s) | share | training steps | steps/s | CPU threads |", "|---|---:|---:|---:|---:|---:|"]
@@ -111,6 +140,10 @@ def table(rows: list[dict[str, str]]) -> str:
         lines.append(f"| {r['stage']} | {r['wall_s']} | {share:.0%} | {r['train_steps']} | {r['steps_per_s']} | "
                      f"{r['cpu_threads']} |")
     lines.append(f"| **total** | {total:.1f} ({total / 60:.1f} min) | 100% | | | |")
+    scaled = scaled_total_s(rows)
+    if scaled is not None:
+        lines.append(f"| **total scaled to {REFERENCE_STAGE} at {REFERENCE_STEPS_PER_S} steps/s** | "
+                     f"{scaled:.1f} ({scaled / 60:.1f} min) | | | | |")
     machines = sorted({f"{r['machine']}, {r['cpu_model']}, numpy {r['numpy_simd']}" for r in rows})
     torch_levels = sorted({r["torch_simd"] for r in rows if r["torch_simd"]})
     pins = sorted({r["cpu_pins"] for r in rows if r["torch_simd"]})
@@ -118,6 +151,16 @@ def table(rows: list[dict[str, str]]) -> str:
                                 f"CPU pins: {' | '.join(p or 'none' for p in pins) or '-'}")
 
 
+def markdown(rows: list[dict[str, str]]) -> str:
+    """reports/timings.md: the summary and the table."""
+    return (f"# Stage walls of the committed run\n\nWritten by `make repro` (bss/report/timings.py) from "
+            f"reports/timings.csv.\n\n{summary(rows)}\n\n{table(rows)}\n")
+
+
 if __name__ == "__main__":
     rows = read_rows(sys.argv[1] if len(sys.argv) > 1 else TIMINGS)
-    print(table(rows) if rows else f"no stage timings yet in {TIMINGS} (`dvc repro` writes them)")
+    if not rows:
+        raise SystemExit(f"no stage timings yet in {TIMINGS} (`dvc repro` writes them)")
+    print(table(rows))
+    if len(sys.argv) == 1:
+        write_text_atomic(TIMINGS_MD, markdown(rows))
