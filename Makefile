@@ -17,6 +17,7 @@ setup:
 	  $(BIN)/pip install -q $(TORCH_SPEC) && $(BIN)/pip install -q -r requirements.txt && \
 	  echo "$$want" > $(VENV)/.installed; \
 	fi
+	@command -v g++ >/dev/null || echo "note: no g++ on PATH, so the CPU loss kernels run as torch ops (slower, same losses); apt-get install g++"
 
 repro: setup
 	@start=$$(date +%s); dvc repro && python -m bss.report.timings && python -m bss.report.documents && \

@@ -76,9 +76,20 @@ def dryrun_params(paper: dict, raw: dict[str, Path], caps: dict = SPLIT_CAPS) ->
     for name, cap in caps.items():
         ds[name]["splits"] = {split: min(ds[name]["splits"][split], n) for split, n in cap.items()}
     for schedule in ("supervise", "bootstrap", "selfsup"):
-        params[schedule].update(SCHEDULE_OVERRIDES)
-    params["bootstrap"]["pose_warmup_steps"] = POSE_WARMUP_STEPS
+        set_schedule(params, schedule, **SCHEDULE_OVERRIDES)
+    set_schedule(params, "bootstrap", pose_warmup_steps=POSE_WARMUP_STEPS)
     return params
+
+
+def set_schedule(params: dict, schedule: str, **values) -> None:
+    """Set `values` in the top-level `schedule` and in each experiment's override of it that sets the same key
+    (an experiment's own `bootstrap.pose_warmup_steps` would otherwise keep its paper-scale value)."""
+    params[schedule].update(values)
+    for exp in params["experiments"].values():
+        overrides = exp.get(schedule) if schedule in ("bootstrap", "selfsup") else None
+        for key in values:
+            if overrides and key in overrides:
+                overrides[key] = values[key]
 
 
 def run_dvc(work: Path, targets: list[str]) -> float:

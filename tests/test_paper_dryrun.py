@@ -19,8 +19,8 @@ pytestmark = pytest.mark.skipif(shutil.which("dvc", path=str(Path(sys.executable
 
 def _one_step_at_batch_one(params: dict) -> None:
     for schedule in ("supervise", "bootstrap", "selfsup"):
-        params[schedule].update(steps=1, batch_size=1, workers=0)
-    params["bootstrap"]["pose_warmup_steps"] = 0
+        paper_dryrun.set_schedule(params, schedule, steps=1, batch_size=1, workers=0)
+    paper_dryrun.set_schedule(params, "bootstrap", pose_warmup_steps=0)
 
 
 @pytest.fixture(scope="module")
@@ -43,6 +43,9 @@ def test_dryrun_params_change_only_steps_caps_and_cadence(tmp_path):
         assert params[schedule]["batch_size"] == paper[schedule]["batch_size"]
         assert params[schedule]["steps"] == paper_dryrun.STEPS and params[schedule]["workers"] == paper[schedule]["workers"]
     assert params["models"] == paper["models"] and params["weights"] == paper["weights"]
+    for exp, cfg in params["experiments"].items():  # an experiment's own schedule keys follow the dry run's too
+        assert cfg["bootstrap"].get("pose_warmup_steps", paper_dryrun.POSE_WARMUP_STEPS) == paper_dryrun.POSE_WARMUP_STEPS
+        assert cfg["selfsup"].get("steps", paper_dryrun.STEPS) == paper_dryrun.STEPS
     assert params["datasets"]["cs"]["options"]["snippet_targets"] == "every_frame"
 
 

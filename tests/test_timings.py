@@ -99,5 +99,5 @@ def test_the_total_is_scaled_to_the_budgets_machine_by_supervise_cs_rate(tmp_pat
     rows = timings.read_rows(path)
     assert timings.scaled_total_s(rows) == pytest.approx(400 * 7.74 / timings.REFERENCE_STEPS_PER_S, rel=1e-3)
     assert "| **total scaled to supervise_cs at 3.87 steps/s** | 800.0 (13.3 min) |" in timings.table(rows)
-    assert "400 s (6.7 min) of stage walls" in timings.summary(rows) and ": 800 s (13.3 min)" in timings.summary(rows)
+    assert "took 400 s (6.7 min) of stage walls" in timings.summary(rows) and ": 800 s (13.3 min)" in timings.summary(rows)
     assert timings.scaled_total_s(rows[1:]) is None  # no supervise_cs row: nothing to scale by

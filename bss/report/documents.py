@@ -57,13 +57,14 @@ def results_block(root: Path) -> str:
                      + " | ".join(_ms(s.get(f"{p}_abs_rel"), 3) for p in ("sup", "boot", "self", "const")) + " |")
     if "cs2k" in groups:
         s = seeds.summary(groups["cs2k"])
-        lines += ["", "| cs2k ego-motion (ATE, m) | KITTI 09 | KITTI 10 |", "|---|---|---|"]
-        for predictor, name in (("boot", "bootstrapped"), ("self", "self-supervised"),
-                                ("cv", "straight ahead (constant velocity)"), ("zero", "zero motion")):
+        paper = {"boot": paper_results.TABLE4["Ours (416x128)"], "self": paper_results.TABLE4["Zhou et al."]}
+        lines += ["", "| cs2k ego-motion, ATE (m) | KITTI 09 | KITTI 10 | paper: 09 | 10 |", "|---|---|---|---|---|"]
+        for predictor, name in (("boot", "bootstrapped"), ("self", "self-supervised (paper: Zhou et al.)"),
+                                ("cv", "straight ahead (constant velocity)")):
+            published = paper.get(predictor)
             lines.append(f"| {name} | {_ms(s.get(f'{predictor}_ate09_mean'), 4)} | "
-                         f"{_ms(s.get(f'{predictor}_ate10_mean'), 4)} |")
-        for method, drives in paper_results.TABLE4.items():
-            lines.append(f"| paper: {method} | {drives['09'][0]:.3f} | {drives['10'][0]:.3f} |")
+                         f"{_ms(s.get(f'{predictor}_ate10_mean'), 4)} | "
+                         + (f"{published['09'][0]:.3f} | {published['10'][0]:.3f} |" if published else "— | — |"))
     return "\n".join(lines) + "\n"
 
 

@@ -126,7 +126,7 @@ def summary(rows: list[dict[str, str]]) -> str:
     rate = next(r["steps_per_s"] for r in rows if r["stage"] == REFERENCE_STAGE)
     cpus = ", ".join(sorted({f"{r['cpu_model']} ({r['machine']})" for r in rows}))
     scaled = scaled_total_s(rows)
-    return (f"{total_s(rows):.0f} s ({total_s(rows) / 60:.1f} min) of stage walls on {cpus}, where "
+    return (f"The run took {total_s(rows):.0f} s ({total_s(rows) / 60:.1f} min) of stage walls on {cpus}, where "
             f"{REFERENCE_STAGE} trained at {rate} steps/s; scaled to {REFERENCE_STEPS_PER_S} steps/s (the slower "
             f"machine kind): {scaled:.0f} s ({scaled / 60:.1f} min), against a budget of {BUDGET_S} s.")
 
