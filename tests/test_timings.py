@@ -101,3 +101,4 @@ def test_the_total_is_scaled_to_the_budgets_machine_by_supervise_cs_rate(tmp_pat
     assert "| **total scaled to supervise_cs at 3.87 steps/s** | 800.0 (13.3 min) |" in timings.table(rows)
     assert "took 400 s (6.7 min) of stage walls" in timings.summary(rows) and ": 800 s (13.3 min)" in timings.summary(rows)
     assert timings.scaled_total_s(rows[1:]) is None  # no supervise_cs row: nothing to scale by
+    assert timings.summary(rows[1:]).endswith("; no supervise_cs row to scale it to the budget's machine by.")

@@ -114,21 +114,29 @@ def total_s(rows: list[dict[str, str]]) -> float:
     return sum(float(r["wall_s"]) for r in rows)
 
 
+def _reference_rate(rows: list[dict[str, str]]) -> str:
+    """REFERENCE_STAGE's steps/s in this run, "" without a timed row of it (a graph run in part)."""
+    return next((r["steps_per_s"] for r in rows if r["stage"] == REFERENCE_STAGE), "")
+
+
 def scaled_total_s(rows: list[dict[str, str]]) -> float | None:
     """The stage walls' sum scaled to REFERENCE_STEPS_PER_S (module docstring); None without a timed
     REFERENCE_STAGE row."""
-    rate = next((r["steps_per_s"] for r in rows if r["stage"] == REFERENCE_STAGE), "")
+    rate = _reference_rate(rows)
     return total_s(rows) * float(rate) / REFERENCE_STEPS_PER_S if rate else None
 
 
 def summary(rows: list[dict[str, str]]) -> str:
-    """One paragraph: the measured total with its machine and reference rate, and the scaled total."""
-    rate = next(r["steps_per_s"] for r in rows if r["stage"] == REFERENCE_STAGE)
+    """One paragraph: the measured total with its machine and reference rate, and the scaled total (only the
+    measured one when the rows have no REFERENCE_STAGE to scale by)."""
     cpus = ", ".join(sorted({f"{r['cpu_model']} ({r['machine']})" for r in rows}))
+    measured = f"The run took {total_s(rows):.0f} s ({total_s(rows) / 60:.1f} min) of stage walls on {cpus}"
     scaled = scaled_total_s(rows)
-    return (f"The run took {total_s(rows):.0f} s ({total_s(rows) / 60:.1f} min) of stage walls on {cpus}, where "
-            f"{REFERENCE_STAGE} trained at {rate} steps/s; scaled to {REFERENCE_STEPS_PER_S} steps/s (the slower "
-            f"machine kind): {scaled:.0f} s ({scaled / 60:.1f} min), against a budget of {BUDGET_S} s.")
+    if scaled is None:
+        return f"{measured}; no {REFERENCE_STAGE} row to scale it to the budget's machine by."
+    return (f"{measured}, where {REFERENCE_STAGE} trained at {_reference_rate(rows)} steps/s; scaled to "
+            f"{REFERENCE_STEPS_PER_S} steps/s (the slower machine kind): {scaled:.0f} s ({scaled / 60:.1f} min), "
+            f"against a budget of {BUDGET_S} s.")
 
 
 def table(rows: list[dict[str, str]]) -> str:
