@@ -17,7 +17,10 @@ datasets:          # cs, k, sn, sun; experiments name them
   #   probe: 3-frame snippets WITH depth and labels for the semantic-consistency diagnostic, never trained on).
   # options: source-specific settings, checked by the source (profiles/paper.yaml shows the real adapters').
   #   synthetic: snippet_skip (cs, k: video frames between snippet frames, default 1; k is 10 Hz, cs 17 Hz),
-  #   frame_skip (sn, sun: 30 fps frames between snippet frames, default 10); both apply to snippets and probe.
+  #   frame_skip (sn, sun: 30 fps frames between snippet frames, default 10); both apply to snippets and probe;
+  #   camera (default false: a perfect camera): true sends every frame through the world's camera (auto-exposure,
+  #   white balance, noise, motion blur, vignetting, flare, bloom: bss.data.synthetic.camera, docs/worlds.md);
+  #   with a probe split, prepare also writes probe_clean, its snippets through a perfect camera.
   cs:              # Cityscapes stand-in: city streets along KITTI's urban drives at 17 Hz, 11 classes, busy
     source: synthetic
     root: null
@@ -25,7 +28,7 @@ datasets:          # cs, k, sn, sun; experiments name them
     width: 128
     seed: 11
     splits: {train: 320, snippets: 320, test: 64, probe: 32}
-    options: {snippet_skip: 2}  # every other 17 Hz frame, as vid2depth's Cityscapes snippets (~0.9 m apart)
+    options: {snippet_skip: 2, camera: true}  # every other 17 Hz frame, as vid2depth's Cityscapes snippets (~0.9 m apart)
   k:               # KITTI stand-in: rural roads along KITTI's drives 00-10 at 10 Hz, same 11 classes, another look
     source: synthetic
     root: null
@@ -36,7 +39,7 @@ datasets:          # cs, k, sn, sun; experiments name them
     # snippets: 1600 distinct ones: against 320 at the same steps, the bootstrapped pose verdicts hold with 1/5 of
     # the spread over seeds (docs/training.md, "What the pose net learns")
     splits: {snippets: 1600, test: 64, odom_09: 1591, odom_10: 1201, probe: 32}
-    options: {}
+    options: {camera: true}
   sn:              # ScanNet stand-in: indoor rooms, 20 classes, hand-held camera
     source: synthetic
     root: null
@@ -44,7 +47,7 @@ datasets:          # cs, k, sn, sun; experiments name them
     width: 128
     seed: 13
     splits: {train: 320, snippets: 320, test: 64, probe: 32}
-    options: {}
+    options: {camera: true}
   sun:             # SUN RGB-D stand-in: indoor rooms in another style, 37 classes (19 shared with sn)
     source: synthetic
     root: null
@@ -52,7 +55,7 @@ datasets:          # cs, k, sn, sun; experiments name them
     width: 128
     seed: 14
     splits: {train: 320, test: 64}
-    options: {}
+    options: {camera: true}
 
 models:            # width: channel multiplier, 1.0 is the published architecture (README lists parameter counts)
   # init: path of a local torchvision-format ResNet-50 state dict (.pth) to start from (DispNet: its first conv),

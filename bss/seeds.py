@@ -41,7 +41,7 @@ KEYS = (
     "self_rpe_rot_deg", "boot_rpe_rot_deg", "zero_rpe_rot_deg", "cv_rpe_rot_deg",
     "self_rpe_dir_deg", "boot_rpe_dir_deg", "cv_rpe_dir_deg",
     "self_rpe_rot_spread_deg", "boot_rpe_rot_spread_deg", "true_rpe_rot_spread_deg",
-    "consistency_vote_gain", "consistency_vote_miou_gain",
+    "consistency_vote_gain", "consistency_vote_miou_gain", "consistency_clean_vote_miou_gain",
 )
 PREDICTORS = {"sup": "supervised", "self": "self-supervised", "boot": "bootstrapped",
               "const": "constant depth", "zero": "zero motion", "cv": "constant velocity", "true": "true motion",
@@ -51,7 +51,8 @@ QUANTITIES = {"miou": "mean IoU (%)", "abs_rel": "AbsRel", "scale": "scale",
               "rpe_rot_deg": "probe rotation error (deg)", "rpe_dir_deg": "probe translation direction error (deg)",
               "rpe_rot_spread_deg": "probe rotation spread over snippets (deg)",
               "vote_gain": "where both neighbours outvote the target, how much more often they are right (pp)",
-              "vote_miou_gain": "mean IoU gain of obeying every vote, the ceiling of L_sc here (points)"}
+              "vote_miou_gain": "mean IoU gain of obeying every vote, the ceiling of L_sc here (points)",
+              "clean_vote_miou_gain": "the same ceiling on the same snippets through a perfect camera (points)"}
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ datasets:
     width: 64
     seed: 11
     splits: {train: 8, snippets: 8, test: 4, probe: 2}
-    options: {}
+    options: {camera: true}
   k:               # KITTI stand-in: rural roads, same 11 classes, another look (Cityscapes -> KITTI gap)
     source: synthetic
     root: null
@@ -28,7 +28,7 @@ datasets:
     width: 96
     seed: 12
     splits: {snippets: 8, test: 4, odom_09: 10, odom_10: 10, probe: 2}
-    options: {}
+    options: {camera: true}
   sn:              # ScanNet stand-in: indoor rooms, 20 classes, hand-held camera
     source: synthetic
     root: null
@@ -36,7 +36,7 @@ datasets:
     width: 64
     seed: 13
     splits: {train: 8, snippets: 8, test: 4, probe: 2}
-    options: {}
+    options: {camera: true}
   sun:             # SUN RGB-D stand-in: indoor rooms in another style, 37 classes (19 shared with sn)
     source: synthetic
     root: null
@@ -44,7 +44,7 @@ datasets:
     width: 64
     seed: 14
     splits: {train: 8, test: 4}
-    options: {}
+    options: {camera: true}
 
 models:            # width multipliers: 1.0 is the published architecture (README lists parameter counts)
   # init: path of a local torchvision-format ResNet-50 state dict (.pth) to start the encoder from, or null

@@ -11,7 +11,7 @@ import time
 
 from bss.config import ConfigError, load_params
 from bss.data.snippets import write_prepared
-from bss.data.sources import SOURCES
+from bss.data.sources import SOURCES, camera_model
 from bss.report.figures import contact_sheet
 
 
@@ -29,7 +29,7 @@ def prepare(dataset: str, params_path, out, figure=None, workers: int | None = N
     manifest = write_prepared(out, dataset=dataset, source=cfg.source, classes=classes, height=cfg.height,
                               width=cfg.width, splits=splits, workers=workers, progress=progress,
                               extra_manifest={"seed": int(cfg.seed), "options": dict(cfg.options or {}),
-                                              "root": cfg.root})
+                                              "root": cfg.root, "camera": camera_model(dataset, cfg)})
     if figure:
         contact_sheet(out, figure)
     return manifest

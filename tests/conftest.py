@@ -117,10 +117,11 @@ def snippet():
 
 
 def make_prepared(out_dir: Path, world: str = "cs", splits: dict[str, int] | None = None, height: int = 32,
-                  width: int = 64) -> Path:
-    """Render `splits` (split -> item count) of the synthetic `world` into a prepared folder `out_dir`."""
+                  width: int = 64, camera: bool = False) -> Path:
+    """Render `splits` (split -> item count) of the synthetic `world` into a prepared folder `out_dir`, through
+    the world's camera or a perfect one."""
     cfg = DatasetConfig(source="synthetic", root=None, height=height, width=width, seed=WORLD_SEEDS[world],
-                        splits=dict(splits or TINY_SPLITS), options={})
+                        splits=dict(splits or TINY_SPLITS), options={"camera": camera})
     classes, sources = SOURCES["synthetic"](world, cfg)
     write_prepared(out_dir, dataset=world, source="synthetic", classes=classes, height=height, width=width,
                    splits=sources, workers=1, progress=False)
@@ -129,14 +130,16 @@ def make_prepared(out_dir: Path, world: str = "cs", splits: dict[str, int] | Non
 
 @pytest.fixture(scope="session")
 def tiny_data(tmp_path_factory):
-    """Factory of cached tiny prepared folders: tiny_data(world="cs", splits=None, height=32, width=64)."""
+    """Factory of cached tiny prepared folders: tiny_data(world="cs", splits=None, height=32, width=64,
+    camera=False)."""
     cache: dict[tuple, Path] = {}
 
-    def get(world: str = "cs", splits: dict[str, int] | None = None, height: int = 32, width: int = 64) -> Path:
-        key = (world, tuple(sorted((splits or TINY_SPLITS).items())), height, width)
+    def get(world: str = "cs", splits: dict[str, int] | None = None, height: int = 32, width: int = 64,
+            camera: bool = False) -> Path:
+        key = (world, tuple(sorted((splits or TINY_SPLITS).items())), height, width, camera)
         if key not in cache:
             cache[key] = make_prepared(tmp_path_factory.mktemp(f"prepared_{world}") / world, world, splits,
-                                       height, width)
+                                       height, width, camera)
         return cache[key]
 
     return get

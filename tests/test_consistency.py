@@ -172,7 +172,7 @@ def test_evaluator_scores_the_teacher_on_the_probe_split(tmp_path, tiny_data, ti
     cfg = {"num_classes": 11, "width": 0.0625}
     torch.manual_seed(0)  # an untrained teacher: wrong often enough that every count has pixels
     save_model(tmp_path / "sup" / "seg.pt", build_model("adapnet", **cfg), "adapnet", cfg)
-    data = tiny_data("k", splits={"test": 2, "probe": 2}, height=32, width=96)
+    data = tiny_data("k", splits={"test": 2, "probe": 2}, height=32, width=96, camera=True)
     sizes = {k: v["count"] for k, v in read_manifest(data)["splits"].items()}
     setting = Setting("cs2k", data, sizes, "cs", "k", load_params(tiny_params({"device": "cpu"})).evaluate,
                       torch.device("cpu"), tmp_path / "out", tmp_path / "fig")
@@ -212,6 +212,15 @@ def test_evaluator_scores_the_teacher_on_the_probe_split(tmp_path, tiny_data, ti
         assert section.metrics[f"consistency_{key}"] == pytest.approx(expected[key])
     assert section.metrics["probe_motion_px_median"] == expected["motion_px_median"] > 0
     assert expected["outvoted"] > 0 and set(section.info["metrics"]) <= set(section.metrics)
+    # the tiny k world has a camera: probe_clean holds the same snippets through a perfect camera
+    clean = PreparedSplit(data, "probe_clean")
+    assert len(clean) == len(split)
+    for i in range(len(split)):
+        a, b = split[i], clean[i]
+        assert np.array_equal(a.depth, b.depth) and np.array_equal(a.labels, b.labels)
+        assert np.array_equal(a.poses, b.poses) and not np.array_equal(a.images, b.images)
+    assert 0 <= section.metrics["consistency_clean_outvoted"] <= 100
+    assert np.isfinite(section.metrics["consistency_clean_vote_miou_gain"])
     setting = Setting("cs2k", data, {"test": 2}, "cs", "k", setting.cfg, setting.device, setting.out_dir,
                       setting.fig_dir)
     empty = evaluate_consistency(setting, {"sup": tmp_path / "sup", "boot": None})

@@ -380,7 +380,8 @@ def test_pose_warmup_trains_only_the_pose_net_through_the_teacher_depth(tiny_dat
 
 def test_teacher_maps_are_zoomed_cropped_and_mirrored_with_their_frames(tiny_data, tmp_path):
     """A map that records each pixel's column: after the augmentation it must be the augmented frames' view of
-    it, i.e. what scale_crop and mirror do to depth with the same draws (seeded by (seed, epoch, index))."""
+    it, i.e. what scale_crop (bilinear, as for a prediction) and mirror do to it with the same draws (seeded by
+    (seed, epoch, index)), and its value the source column that the output pixel's centre maps to."""
     from bss.data.snippets import FrameMaps, Sample, mirror, scale_crop
     import numpy as np
     plain = SnippetDataset(tiny_data("cs"), "snippets")
@@ -394,8 +395,12 @@ def test_teacher_maps_are_zoomed_cropped_and_mirrored_with_their_frames(tiny_dat
         rng = np.random.default_rng([4, 0, i])
         scale = rng.uniform(1.0, 1.3)
         h2, w2 = int(round(h * scale)), int(round(w * scale))
+        x0 = int(rng.integers(0, w2 - w + 1))
         s = scale_crop(Sample(data.data[i].images, data.data[i].intrinsics, depth=columns[i].copy()), scale,
-                       int(rng.integers(0, w2 - w + 1)), int(rng.integers(0, h2 - h + 1)))
+                       x0, int(rng.integers(0, h2 - h + 1)), smooth_depth=True)
+        source = (np.arange(w) + x0 + 0.5) * w / w2 - 0.5  # pixel centres: u = (u' + 0.5) / s - 0.5
+        inside = (source >= 0) & (source <= w - 1)
+        np.testing.assert_allclose(s.depth[0, h // 2, inside], source[inside], atol=0.02)  # cv2's fixed point
         if rng.uniform() < 0.5:
             s, flipped = mirror(s), flipped + 1
         item = data[i]

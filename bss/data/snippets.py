@@ -373,11 +373,13 @@ class PreparedSplit:
         return state
 
 
-def scale_crop(sample: Sample, scale: float, x0: int, y0: int) -> Sample:
+def scale_crop(sample: Sample, scale: float, x0: int, y0: int, smooth_depth: bool = False) -> Sample:
     """Zoom by `scale` >= 1 and crop back to (H, W) at (x0, y0), updating K (the paper's augmentation).
 
     cv2.resize maps pixel centres as u' = (u + 0.5) * s - 0.5, so c' = (c + 0.5) * s - 0.5 - offset, f' = f * s.
-    Images are resized bilinearly, depth and labels with pixel-centre-exact nearest neighbour (no invented values).
+    Images are resized bilinearly, labels with pixel-centre-exact nearest neighbour (no invented values), and
+    depth so too unless `smooth_depth` (a network's prediction, as the teacher's maps: bilinearly, as the
+    network would have predicted it on the zoomed image).
     """
     T, H, W, _ = sample.images.shape
     h2, w2 = int(round(H * scale)), int(round(W * scale))
@@ -395,7 +397,8 @@ def scale_crop(sample: Sample, scale: float, x0: int, y0: int) -> Sample:
     K[1, 2] = (K[1, 2] + 0.5) * sy - 0.5 - y0
     depth = sample.depth
     if depth is not None and depth.shape[1:] == (H, W):
-        depth = zoom(depth, cv2.INTER_NEAREST_EXACT)
+        depth = (zoom(np.asarray(depth, np.float32), cv2.INTER_LINEAR) if smooth_depth else
+                 zoom(depth, cv2.INTER_NEAREST_EXACT))
     labels = zoom(sample.labels, cv2.INTER_NEAREST_EXACT) if sample.labels is not None else None
     return Sample(zoom(sample.images, cv2.INTER_LINEAR), K, sample.poses, depth, labels)
 
@@ -455,7 +458,7 @@ class SnippetDataset(Dataset):
     Item dict: images (T, 3, H, W) float in [0, 1]; K (3, 3); labels (T, H, W) long; depth (T, 1, H, W) (only
     when every item of the split stores it at image size); poses (T, 4, 4) — each when the split has it;
     teacher_disp (T, 1, H, W) when `teacher_disp` (a :class:`FrameMaps` of the unaugmented frames) is given: it
-    is zoomed, cropped and mirrored with the frames, as depth is (inverse depth does not change under a zoom).
+    is zoomed (bilinearly), cropped and mirrored with the frames (inverse depth does not change under a zoom).
     Randomness comes only from (seed, epoch, index), so any worker order gives the same batch contents.
     """
 
@@ -490,7 +493,7 @@ class SnippetDataset(Dataset):
             scale = rng.uniform(1.0, self.scale_max)
             h2, w2 = int(round(self.height * scale)), int(round(self.width * scale))
             s = scale_crop(s, scale, int(rng.integers(0, w2 - self.width + 1)),
-                           int(rng.integers(0, h2 - self.height + 1)))
+                           int(rng.integers(0, h2 - self.height + 1)), smooth_depth=self.teacher_disp is not None)
             if self.flip > 0 and rng.uniform() < self.flip:  # no draw at flip 0: the crops stay as without it
                 s = mirror(s)
         out = {"images": torch.from_numpy(np.ascontiguousarray(s.images)).permute(0, 3, 1, 2).float() / 255.0,

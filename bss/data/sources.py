@@ -5,6 +5,7 @@ themselves here under the names params.yaml uses (kitti_raw, cityscapes, scannet
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 from bss.config import ConfigError
@@ -19,7 +20,8 @@ SPLIT_KINDS = {"train": "frames", "snippets": "snippets", "test": "frames", "odo
                "odom_10": "sequence", "probe": "snippets"}
 # Splits that render_item draws otherwise than their prepared kind says (the training snippets stay unlabelled).
 _RENDER_KINDS = {"probe": "labelled_snippets"}
-_SYNTHETIC_OPTIONS = {"world", "frame_skip", "snippet_skip"}
+CLEAN_PROBE = "probe_clean"  # with a camera: the probe's snippets (same scenes) through a perfect camera
+_SYNTHETIC_OPTIONS = {"world", "frame_skip", "snippet_skip", "camera"}
 # The spacing of snippet frames, in video frames: (option, default, frame rate) by whether the world is outdoor.
 _SKIPS = {False: ("frame_skip", 10, "30 fps"), True: ("snippet_skip", 1, "10 Hz (k) or 17 Hz (cs)")}
 
@@ -48,11 +50,15 @@ def synthetic_source(ds: str, cfg) -> tuple[tuple[str, ...], dict[str, SplitSour
     skip = options.get(name, default)
     if not isinstance(skip, int) or isinstance(skip, bool) or skip < 1:
         raise ConfigError(f"{key}.options.{name}: expected a positive integer, got {skip!r}")
+    camera = options.get("camera", synthetic.WorldSpec.camera)
+    if not isinstance(camera, bool):
+        raise ConfigError(f"{key}.options.camera: expected true (the world's camera, bss.data.synthetic.camera) or "
+                          f"false (a perfect camera), got {camera!r}")
     allowed = [s for s in SPLIT_KINDS if world in synthetic.OUTDOOR or SPLIT_KINDS[s] != "sequence"]
     if not cfg.splits:
         raise ConfigError(f"{key}.splits: no splits; expected some of {allowed}")
     splits = {}
-    spec = synthetic.WorldSpec(world, int(cfg.seed), cfg.height, cfg.width, **{name: skip})
+    spec = synthetic.WorldSpec(world, int(cfg.seed), cfg.height, cfg.width, camera=camera, **{name: skip})
     load = functools.partial(synthetic.render_item, spec)
     for split, count in cfg.splits.items():
         if split not in allowed:
@@ -66,7 +72,20 @@ def synthetic_source(ds: str, cfg) -> tuple[tuple[str, ...], dict[str, SplitSour
                               f"has {frames} (bss.data.synthetic.DRIVES)")
         rendered = _RENDER_KINDS.get(split, kind)
         splits[split] = SplitSource(kind, [(split, rendered, i) for i in range(count)], load)
+    if camera and "probe" in splits:  # the probe's snippets through a perfect camera: what the camera does
+        clean = functools.partial(synthetic.render_item, dataclasses.replace(spec, camera=False))
+        splits[CLEAN_PROBE] = SplitSource("snippets", splits["probe"].items, clean)
     return CLASSES[world], splits
+
+
+def camera_model(ds: str, cfg) -> str | None:
+    """The camera a synthetic dataset's frames go through (its model, or "perfect"); None for real data."""
+    if cfg.source != "synthetic":
+        return None
+    options = cfg.options or {}
+    if not options.get("camera", synthetic.WorldSpec.camera):
+        return "perfect"
+    return synthetic.camera.CAMERAS[options.get("world", ds)].model
 
 
 SOURCES = {"synthetic": synthetic_source, "kitti_raw": kitti.kitti_splits, "cityscapes": cityscapes.cityscapes_splits,

@@ -19,7 +19,8 @@ import torch
 
 from bss.config import ConfigError, Params
 from bss.data import synthetic, trajectories
-from bss.data.synthetic import OutdoorWorld, intrinsics, render
+from bss.data.synthetic import OutdoorWorld, intrinsics, render_radiance
+from bss.data.synthetic import camera as cameras
 from bss.evaluate import odometry
 from bss.evaluate.baselines import ConstantVelocity, ZeroMotion
 from bss.geometry import pose_vec2mat
@@ -57,13 +58,28 @@ def stand_in_cameras(world: OutdoorWorld) -> np.ndarray:
 
 @dataclass(frozen=True)
 class WarpError:
-    """Absolute grey-level errors over the pixels both views see: the true warp's mean and median, no warp's
-    mean."""
+    """Photometric errors over the pixels both views see: absolute grey-level error (eq. 2's term, 0-255) of the
+    true warp (mean, median) and of no warp (mean), and 1 - SSIM (eq. 3's, 3x3 windows) of both."""
 
     warped: float
     warped_median: float
     unwarped: float
     visible: float  # fraction of the pixels scored
+    ssim_warped: float
+    ssim_unwarped: float
+
+
+def dssim(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """1 - SSIM (H, W) of two (H, W, 3) images in [0, 1], mean over channels: eq. 3's 3x3 box windows with
+    reflection padding and c1 = 0.01^2, c2 = 0.03^2 (bss.loss_equations.ssim in numpy)."""
+    def mean(t):
+        return cv2.blur(t, (3, 3), borderType=cv2.BORDER_REFLECT_101)
+
+    mu_a, mu_b = mean(a), mean(b)
+    var_a, var_b, cov = mean(a * a) - mu_a * mu_a, mean(b * b) - mu_b * mu_b, mean(a * b) - mu_a * mu_b
+    c1, c2 = 0.01 ** 2, 0.03 ** 2
+    ssim = (2 * mu_a * mu_b + c1) * (2 * cov + c2) / ((mu_a * mu_a + mu_b * mu_b + c1) * (var_a + var_b + c2))
+    return 1 - ssim.mean(-1)
 
 
 def true_warp_error(img0, d0, img1, d1, K, T0, T1) -> WarpError:
@@ -78,13 +94,16 @@ def true_warp_error(img0, d0, img1, d1, K, T0, T1) -> WarpError:
     proj = cam0 @ K.T
     with np.errstate(divide="ignore", invalid="ignore"):
         mu, mv = (proj[..., 0] / z).astype(np.float32), (proj[..., 1] / z).astype(np.float32)
-    warped = cv2.remap(img0.astype(np.float32), mu, mv, cv2.INTER_LINEAR)
+    source, target = img0.astype(np.float32), img1.astype(np.float32)
+    warped = cv2.remap(source, mu, mv, cv2.INTER_LINEAR)
     seen = cv2.remap(d0, mu, mv, cv2.INTER_NEAREST)
     valid = ((d1 > 0) & (z > 0.1) & (mu > 0) & (mu < W - 1) & (mv > 0) & (mv < H - 1)
              & (np.abs(seen - z) < DEPTH_AGREEMENT * z))
-    err = np.abs(warped - img1).mean(-1)[valid]
-    base = np.abs(img0.astype(np.float32) - img1).mean(-1)[valid]
-    return WarpError(float(err.mean()), float(np.median(err)), float(base.mean()), float(valid.mean()))
+    err = np.abs(warped - target).mean(-1)[valid]
+    base = np.abs(source - target).mean(-1)[valid]
+    return WarpError(float(err.mean()), float(np.median(err)), float(base.mean()), float(valid.mean()),
+                     float(dssim(warped / 255, target / 255)[valid].mean()),
+                     float(dssim(source / 255, target / 255)[valid].mean()))
 
 
 def turning_and_straight(world: OutdoorWorld, count: int) -> dict[str, np.ndarray]:
@@ -96,32 +115,41 @@ def turning_and_straight(world: OutdoorWorld, count: int) -> dict[str, np.ndarra
 
 
 def render_views(world: OutdoorWorld, frames: list[int], height: int, width: int):
-    """Frames `frames` (increasing) of a drive at one instant, so all static: ([(image, depth, pose)], K)."""
+    """Frames `frames` (increasing, evenly spaced) of a drive at one instant, so all static, through a perfect
+    camera and through the world's: ([(clean image, camera image, depth, pose)], K)."""
     K = intrinsics(height, width, world.style["hfov"])
     along = world.distance[frames[0]]
     span = world.distance[frames[-1]] - along
     scene, env = world.scene(along, 0.0, span), world.environment(along, span)
+    fps = world.style["fps"]
     views = []
     for f in frames:
         pose = world.camera(f)
-        image, depth, _ = render(scene, env, K, pose, height, width)
-        views.append((image, depth, pose))
-    return views, K
+        radiance, depth, _ = render_radiance(scene, env, K, pose, height, width)
+        views.append(cameras.View(radiance, depth, pose, world.camera(max(f - 1, 0)), (f - frames[0]) / fps))
+    shots = cameras.expose(cameras.CAMERAS[world.world], views, K, fps, frames[1] - frames[0] if len(frames) > 1 else 1,
+                           cameras.camera_rng(world.seed, frames[0]), sun=world.env.light.direction)
+    return [(cameras.quantise(v.radiance), shot, v.depth, v.pose) for v, shot in zip(views, shots)], K
+
+
+def _mean_errors(errors: list[WarpError]) -> dict:
+    return {name: float(np.mean([getattr(e, name) for e in errors]))
+            for name in ("warped", "unwarped", "visible", "ssim_warped", "ssim_unwarped")}
 
 
 def warp_check(world: OutdoorWorld, height: int, width: int, count: int = CHECK_FRAMES) -> dict:
-    """Per kind of stretch (turning, straight): mean heading change, true-warp and unwarped errors."""
+    """Per kind of stretch (turning, straight): mean heading change, true-warp and unwarped errors through a
+    perfect camera, and (`camera`) through the world's."""
     out = {}
     for kind, frames in turning_and_straight(world, count).items():
-        errors = []
+        clean, shot = [], []
         for f in frames:
             (a, b), K = render_views(world, [int(f), int(f) + 1], height, width)
-            errors.append(true_warp_error(a[0], a[1], b[0], b[1], K, a[2], b[2]))
+            clean.append(true_warp_error(a[0], a[2], b[0], b[2], K, a[3], b[3]))
+            shot.append(true_warp_error(a[1], a[2], b[1], b[2], K, a[3], b[3]))
         out[kind] = {"frames": [int(f) for f in frames],
                      "turn_deg": float(np.degrees(np.abs(np.diff(world.track.heading))[frames]).mean()),
-                     "warped": float(np.mean([e.warped for e in errors])),
-                     "unwarped": float(np.mean([e.unwarped for e in errors])),
-                     "visible": float(np.mean([e.visible for e in errors]))}
+                     **_mean_errors(clean), "camera": _mean_errors(shot)}
     return out
 
 
@@ -156,5 +184,5 @@ def stand_in_report(params: Params, dataset: str) -> tuple[dict, list]:
             views, _ = render_views(world, [f - 1, f, f + 1], cfg.height, cfg.width)
             caption = (f"{drive} {what}\nframes {f - 1}-{f + 1}\n{speed[f]:.2f} m, "
                        f"{np.degrees(turn[f]):.2f} deg / frame")
-            rows.append((caption, [image for image, _, _ in views]))
+            rows.append((caption, [shot for _, shot, _, _ in views]))
     return report, rows

@@ -38,6 +38,7 @@ from bss.report import figures
 BATCH = 8
 ODOMETRY_SPLITS = {"09": "odom_09", "10": "odom_10"}
 PROBE_SPLIT = "probe"  # labelled snippets of the consistency diagnostic (bss.data.sources)
+CLEAN_PROBE_SPLIT = "probe_clean"  # the same snippets through a perfect camera (worlds with a camera)
 MODEL_NAMES = {"sup": "supervised", "boot": "bootstrapped", "self": "self-supervised only"}
 # Baselines need no checkpoint, so they are scored on every split the networks are; info.json says what each is.
 DEPTH_BASELINES = {"const": "constant depth: the same depth at every pixel, which the per-image median scaling "
@@ -109,7 +110,8 @@ def evaluate_experiment(exp: str, data_dir, folders: Mapping[str, Path | None], 
 
     metrics: dict[str, float] = {"n_test": sizes["test"]}
     info = {"exp": exp, "supervised": supervised, "test": test,
-            "data": {"dataset": test, "source": manifest["source"], "height": height, "width": width,
+            "data": {"dataset": test, "source": manifest["source"], "camera": manifest.get("camera"),
+                     "height": height, "width": width,
                      "n_test": sizes["test"], "splits": sizes, "path": str(data_dir)},
             "device": str(device), "checkpoints": {}, "widths": {}, "figures": []}
     with torch.inference_mode():
@@ -259,35 +261,9 @@ def evaluate_consistency(s: Setting, folders: Mapping[str, Path | None]) -> Sect
     section = Section(info={})
     if PROBE_SPLIT not in s.sizes:
         return section
-    split = PreparedSplit(s.data_dir, PROBE_SPLIT)
-    if not (split.fields["depth"] and split.fields["labels"] and split.fields["poses"] and split.depth_at_image_size):
-        raise ValueError(f"{s.data_dir}: split {PROBE_SPLIT!r} needs depth at image size, labels and poses for "
-                         f"the consistency diagnostic; it has {split.fields}")
     models, _ = section.load({"sup": folders["sup"]}, "seg.pt", "adapnet", s.device)
     spec = eval_spec(s.supervised, s.test)
-    labels = SegmentationMeter(spec, s.device)  # only its class mappings: teacher and truth in test classes
-    # The synthetic worlds write depth 0 exactly where a ray hits nothing (the sky): a point at infinity.
-    sky_at_infinity = read_manifest(s.data_dir)["source"] == "synthetic"
-    height, width = split[0].images.shape[1:3]
-    meter = consistency.ConsistencyMeter(height, width)
-    classes = spec.num_classes  # the mapped labels are test classes, `classes` = other
-    vote_confusion = {"teacher": 0, "voted": 0}  # middle frames, each (VOID + 1, classes + 1) pixel counts
-    for i in range(len(split)):
-        sample = split[i]
-        images = torch.from_numpy(sample.images).permute(0, 3, 1, 2).float().to(s.device) / 255.0
-        teacher = labels.map_pred(models["sup"](images)[0].argmax(dim=1))  # (T, H, W), main output
-        gt = labels.map_gt(torch.from_numpy(sample.labels).to(s.device))
-        depth = torch.from_numpy(sample.depth).to(s.device)
-        if sky_at_infinity:
-            depth = torch.where(depth > 0, depth, torch.inf)
-        counts = consistency.snippet_consistency(depth, torch.from_numpy(sample.poses).to(s.device),
-                                                 torch.from_numpy(sample.intrinsics).to(s.device), gt, teacher)
-        meter.update(counts)
-        for name, middle in (("teacher", teacher[1:-1]), ("voted", counts.voted)):
-            vote_confusion[name] = vote_confusion[name] + pair_counts(middle, gt[1:-1], classes, classes + 1)
-    result = meter.result()
-    vote_miou = {name: iou_from_confusion(cm[:classes], spec.class_names, spec.evaluated).miou
-                 for name, cm in vote_confusion.items()}
+    result, vote_miou, n_probe = _probe_consistency(s, PROBE_SPLIT, models["sup"], spec)
     names = {"disagree": "consistency_disagree", "target_right": "consistency_target_right",
              "neighbour_right": "consistency_neighbour_right", "gain": "consistency_gain",
              "warp_error": "consistency_warp_error", "outvoted": "consistency_outvoted",
@@ -299,8 +275,15 @@ def evaluate_consistency(s: Setting, folders: Mapping[str, Path | None]) -> Sect
         section.metrics.update({"consistency_vote_miou_teacher": vote_miou["teacher"],
                                 "consistency_vote_miou_voted": vote_miou["voted"],
                                 "consistency_vote_miou_gain": vote_miou["voted"] - vote_miou["teacher"]})
-    section.metrics["n_probe"] = len(split)
-    section.info = {"split": PROBE_SPLIT, "snippets": len(split), "pixels": int(result["pixels"]),
+    section.metrics["n_probe"] = n_probe
+    if CLEAN_PROBE_SPLIT in s.sizes:  # the same snippets through a perfect camera: what the camera does to L_sc
+        clean, clean_miou, _ = _probe_consistency(s, CLEAN_PROBE_SPLIT, models["sup"], spec)
+        if not np.isnan(clean_miou["teacher"]):
+            section.metrics.update({"consistency_clean_outvoted": clean["outvoted"],
+                                    "consistency_clean_vote_miou_teacher": clean_miou["teacher"],
+                                    "consistency_clean_vote_miou_gain": clean_miou["voted"] - clean_miou["teacher"]})
+    sky_at_infinity = read_manifest(s.data_dir)["source"] == "synthetic"
+    section.info = {"split": PROBE_SPLIT, "snippets": n_probe, "pixels": int(result["pixels"]),
                     "model": "sup (the frozen teacher of stage 2)", "mapping": spec.note,
                     "sky": "depth 0 warped as at infinity (rotation only)" if sky_at_infinity else
                     "depth 0 = no measurement, not counted",
@@ -329,10 +312,44 @@ def evaluate_consistency(s: Setting, folders: Mapping[str, Path | None]) -> Sect
                                                        "neighbours' label: what the votes could give at most",
                         "consistency_vote_miou_gain": "vote_miou_voted - vote_miou_teacher, percent points: "
                                                       "L_sc's room to raise mean IoU on these snippets",
+                        **{f"consistency_clean_{key}": f"{key} of the same snippets through a perfect camera "
+                                                        "(split probe_clean, prepared for worlds with a camera)"
+                           for key in ("outvoted", "vote_miou_teacher", "vote_miou_gain")},
                         "probe_motion_px_median": "median image motion |p' - p| of the labelled valid pixels, px",
                         "probe_motion_px_p90": "its 90th percentile, px"}}
     return section
 
+
+def _probe_consistency(s: Setting, split_name: str, teacher_net, spec) -> tuple[dict, dict, int]:
+    """The consistency meter's result, the middle frames' mean IoU of the teacher and of obeying every vote,
+    and the number of snippets, over the probe split `split_name`."""
+    split = PreparedSplit(s.data_dir, split_name)
+    if not (split.fields["depth"] and split.fields["labels"] and split.fields["poses"] and split.depth_at_image_size):
+        raise ValueError(f"{s.data_dir}: split {split_name!r} needs depth at image size, labels and poses for "
+                         f"the consistency diagnostic; it has {split.fields}")
+    labels = SegmentationMeter(spec, s.device)  # only its class mappings: teacher and truth in test classes
+    # The synthetic worlds write depth 0 exactly where a ray hits nothing (the sky): a point at infinity.
+    sky_at_infinity = read_manifest(s.data_dir)["source"] == "synthetic"
+    height, width = split[0].images.shape[1:3]
+    meter = consistency.ConsistencyMeter(height, width)
+    classes = spec.num_classes  # the mapped labels are test classes, `classes` = other
+    vote_confusion = {"teacher": 0, "voted": 0}  # middle frames, each (VOID + 1, classes + 1) pixel counts
+    for i in range(len(split)):
+        sample = split[i]
+        images = torch.from_numpy(sample.images).permute(0, 3, 1, 2).float().to(s.device) / 255.0
+        teacher = labels.map_pred(teacher_net(images)[0].argmax(dim=1))  # (T, H, W), main output
+        gt = labels.map_gt(torch.from_numpy(sample.labels).to(s.device))
+        depth = torch.from_numpy(sample.depth).to(s.device)
+        if sky_at_infinity:
+            depth = torch.where(depth > 0, depth, torch.inf)
+        counts = consistency.snippet_consistency(depth, torch.from_numpy(sample.poses).to(s.device),
+                                                 torch.from_numpy(sample.intrinsics).to(s.device), gt, teacher)
+        meter.update(counts)
+        for name, middle in (("teacher", teacher[1:-1]), ("voted", counts.voted)):
+            vote_confusion[name] = vote_confusion[name] + pair_counts(middle, gt[1:-1], classes, classes + 1)
+    vote_miou = {name: iou_from_confusion(cm[:classes], spec.class_names, spec.evaluated).miou
+                 for name, cm in vote_confusion.items()}
+    return meter.result(), vote_miou, len(split)
 
 def _batches(split: PreparedSplit):
     """(indices, samples, images (B, 3, H, W) float [0, 1]) over the whole split in order."""

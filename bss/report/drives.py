@@ -33,12 +33,18 @@ def markdown(r: dict) -> str:
     lines += ["", "They differ only by what the flat world leaves out of the real pose: the height and the hills' slope,",
               "and the slow part of the roll.", "",
               f"## Geometry check at {r['height']}x{r['width']}: the next frame warped with the true depth and pose",
-              "", f"Mean absolute error in grey levels over the pixels both views see, {CHECK_FRAMES} frames "
-              "each (moving at >= 1 m/s).", "",
-              "| drive | stretch | heading change, deg / frame | true warp | no warp | ratio |", "|---|---|---|---|---|---|"]
+              "", f"Over the pixels both views see, {CHECK_FRAMES} frames each (moving at >= 1 m/s): the mean absolute "
+              "error in grey levels (eq. 2's term) and 1 - SSIM (eq. 3's), through a perfect camera and through "
+              "the world's camera (bss.data.synthetic.camera; every world: `cameras.md`).", "",
+              "| drive | stretch | heading change, deg / frame | true warp | no warp | ratio | 1 - SSIM, true warp "
+              "| with the camera: true warp | no warp | 1 - SSIM, true warp |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
     for d in TEST_DRIVES:
         for kind, w in r[d]["warp"].items():
+            c = w["camera"]
             lines.append(f"| {d} | {kind} | {w['turn_deg']:.2f} | {w['warped']:.2f} | {w['unwarped']:.2f} | "
-                         f"{w['warped'] / w['unwarped']:.2f} |")
-    lines += ["", "Frames at the sharpest turn and the slowest stretch of each drive: `figures/drives.png`.", ""]
+                         f"{w['warped'] / w['unwarped']:.2f} | {w['ssim_warped']:.3f} | {c['warped']:.2f} | "
+                         f"{c['unwarped']:.2f} | {c['ssim_warped']:.3f} |")
+    lines += ["", "Frames (through the camera) at the sharpest turn and the slowest stretch of each drive: "
+              "`figures/drives.png`.", ""]
     return "\n".join(lines)

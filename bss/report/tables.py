@@ -60,6 +60,8 @@ def describe_data(exp: str, info: dict) -> str:
     name = DATASET_NAMES.get(data.get("dataset"), data.get("dataset"))
     kind = f"synthetic stand-in for {name}" if data.get("source") == "synthetic" else \
         f"real {name} ({data.get('source')})"
+    if data.get("camera"):
+        kind += f" through {'a perfect camera' if data['camera'] == 'perfect' else 'the camera of ' + data['camera']}"
     widths = ", ".join(f"{arch} {w:g}" for arch, w in sorted(info.get("widths", {}).items()))
     boot = info.get("training", {}).get("boot", {}).get("schedule", {})
     stage2 = (f"; stage 2: {boot['pose_warmup_steps']} pose warm-up + {boot['steps']} joint steps, student "

@@ -40,7 +40,8 @@ import numpy as np
 
 from bss.data.synthetic.indoor import IndoorRoom
 from bss.data.synthetic.outdoor import OutdoorWorld, drive_track
-from bss.data.synthetic.raycast import render
+from bss.data.synthetic import camera as cameras
+from bss.data.synthetic.raycast import render, render_radiance
 from bss.data.synthetic.scene import intrinsics
 
 __all__ = ["WORLDS", "OUTDOOR", "WorldSpec", "render_item", "render", "intrinsics", "OutdoorWorld", "IndoorRoom"]
@@ -77,6 +78,9 @@ class WorldSpec:
     # outdoor snippets: video frames (k 10 Hz, cs 17 Hz) between snippet frames (kitti_raw's and cityscapes'
     # snippet_skip), so n times the metres and the seconds between them
     snippet_skip: int = 1
+    # each world's camera between the radiance and the stored frames (bss.data.synthetic.camera); False: the
+    # perfect camera, radiance rounded to 8 bits
+    camera: bool = False
 
     def __repr__(self) -> str:
         # The repr is part of every prepared shard's key (bss.data.snippets._describe). Fields added after
@@ -159,26 +163,43 @@ def render_item(spec: WorldSpec, ref: tuple):
             n = 3 if kind in _SNIPPETS else 1
             world, first = _snippet_start(spec, split, sseed, rng, n)
             frames, t0 = [first + k * spec.snippet_skip for k in range(n)], 0.0
+        fps, between, sun = world.style["fps"], spec.snippet_skip, world.env.light.direction
         K = intrinsics(H, W, world.style["hfov"])
         along, span = world.distance[frames[0]], world.distance[frames[-1]] - world.distance[frames[0]]
         env = world.environment(along, span)
-        out = []
+        views = []
         for f in frames:
-            pose = world.camera(f)
-            scene = world.scene(along, t0 + (f - frames[0]) / world.style["fps"], span)
-            out.append((pose, *render(scene, env, K, pose, H, W)))
+            pose, t = world.camera(f), t0 + (f - frames[0]) / fps
+            radiance, depth, labels = render_radiance(world.scene(along, t, span), env, K, pose, H, W)
+            views.append((cameras.View(radiance, depth, pose, world.camera(max(f - 1, 0)), t), labels))
     else:
         per_room = 2  # views (or snippets) per furnished room
         room = _room(spec.world, _split_seed(sseed, f"room{index // per_room}"))
+        fps, between, sun = FPS_INDOOR, spec.frame_skip, None
         K = intrinsics(H, W, room.style["hfov"])
         pose_at = room.trajectory(rng)
         n = 3 if kind in _SNIPPETS else 1
-        out = []
+        views = []
         for k in range(n):
-            pose = pose_at(k * spec.frame_skip / FPS_INDOOR)
-            out.append((pose, *render(room.prims, room.env, K, pose, H, W)))
-    poses = np.stack([o[0] for o in out]).astype(np.float32)
-    images = np.stack([o[1] for o in out])
+            t = k * spec.frame_skip / FPS_INDOOR
+            pose = pose_at(t)
+            radiance, depth, labels = render_radiance(room.prims, room.env, K, pose, H, W)
+            views.append((cameras.View(radiance, depth, pose, pose_at(t - 1 / FPS_INDOOR), t), labels))
+    images = _photograph(spec, [v for v, _ in views], K, fps, between, sun, sseed, ref)
+    poses = np.stack([v.pose for v, _ in views]).astype(np.float32)
     if kind in _LABELLED:  # snippets are unlabelled video: the training snippets never carry depth or labels
-        return Sample(images, K.astype(np.float32), poses, np.stack([o[2] for o in out]), np.stack([o[3] for o in out]))
+        return Sample(images, K.astype(np.float32), poses, np.stack([v.depth for v, _ in views]),
+                      np.stack([labels for _, labels in views]))
     return Sample(images, K.astype(np.float32), poses)
+
+
+def _photograph(spec: WorldSpec, views: list, K, fps: float, between: int, sun, sseed: int, ref: tuple) -> np.ndarray:
+    """The stored frames (n, H, W, 3) uint8 of an item's views: through the world's camera, or rounded radiance.
+    An odometry drive's auto-exposure error is one slow function of the drive's time, the same in all its items."""
+    if not spec.camera:
+        return np.stack([cameras.quantise(v.radiance) for v in views])
+    split, kind, index = ref
+    camera = cameras.CAMERAS[spec.world]
+    rng = cameras.camera_rng(sseed, index)
+    hunt = cameras.hunting(camera, cameras.camera_rng(sseed)) if kind == "sequence" else None
+    return cameras.expose(camera, views, K, fps, between, rng, hunt=hunt, sun=sun)

@@ -14,6 +14,7 @@ import numpy as np
 
 from bss.data.classes import VOID
 from bss.data.synthetic import fpmath
+from bss.data.synthetic.camera import quantise
 from bss.data.synthetic.materials import shade
 from bss.data.synthetic.noise import value_noise
 from bss.data.synthetic.scene import BOX, CYL, PLANE, Environment
@@ -142,7 +143,15 @@ class _HitBuffer:
 
 
 def render(prims: dict, env: Environment, K: np.ndarray, c2w: np.ndarray, height: int, width: int):
-    """Ray-cast one view -> (rgb (H, W, 3) uint8, depth (H, W) float32 metres, 0 = sky, labels (H, W) uint8).
+    """Ray-cast one view -> (rgb (H, W, 3) uint8, depth (H, W) float32 metres, 0 = sky, labels (H, W) uint8):
+    `render_radiance`'s view stored as a perfect camera would (no camera effects, bss.data.synthetic.camera)."""
+    radiance, depth, labels = render_radiance(prims, env, K, c2w, height, width)
+    return quantise(radiance), depth, labels
+
+
+def render_radiance(prims: dict, env: Environment, K: np.ndarray, c2w: np.ndarray, height: int, width: int):
+    """Ray-cast one view -> (radiance (H, W, 3) float32, about [0, 1], depth (H, W) float32 metres, 0 = sky,
+    labels (H, W) uint8).
 
     Depth is the camera-z distance (what depth sensors and the projection of eq. (1) use).
     """
@@ -169,8 +178,7 @@ def render(prims: dict, env: Environment, K: np.ndarray, c2w: np.ndarray, height
         rgb[miss] = _sky(env.sky, d[miss])
         labels[miss] = env.sky["cls"]
     depth = np.where(hit, buf.depth, 0.0).astype(np.float32)
-    img = np.clip(rgb * 255 + 0.5, 0, 255).astype(np.uint8)
-    return img.reshape(height, width, 3), depth.reshape(height, width), labels.reshape(height, width)
+    return rgb.reshape(height, width, 3), depth.reshape(height, width), labels.reshape(height, width)
 
 
 def _screen_boxes(prims, solid, view: _View):
