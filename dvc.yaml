@@ -3,6 +3,8 @@
 # Each stage declares exactly the params it reads (tests/test_pipeline_dvc.py holds it to that): a loss weight or
 # schedule key an experiment overrides is declared under experiments.<exp>, one it inherits under weights.<name>,
 # bootstrap.<name> or selfsup.<name>.
+# The training stages (supervise, bootstrap, selfsup) start with params.yaml's `launch`: `python` runs one process,
+# `torchrun --standalone --nproc_per_node=gpu` one per GPU (DDP; docs/gpu.md); a changed launcher is a changed cmd.
 # Model checkpoints and prepared data are DVC-cached; metrics, tables, figures and training logs are
 # committed to git (cache: false) so that `dvc metrics diff` and `dvc plots show` work on a fresh clone.
 # The prepare and training stages declare every such file as a metric or a plot (dvclive's metrics.json and
@@ -50,21 +52,21 @@ stages:
     outs: [reports/cameras.md: {cache: false}, reports/figures/cameras.png: {cache: false}]
 
   supervise_cs:
-    cmd: python -m stages.supervise --dataset cs --data data/prepared/cs --out models/supervise_cs --live reports/live/supervise_cs --curves reports/figures/training/supervise_cs.png
+    cmd: ${launch} -m stages.supervise --dataset cs --data data/prepared/cs --out models/supervise_cs --live reports/live/supervise_cs --curves reports/figures/training/supervise_cs.png
     deps: [stages/supervise.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/cs]
     params: &supervise_params [seed, device, precision, reproducible, models.dispnet, models.adapnet, supervise]
     outs: [models/supervise_cs]
     metrics: [reports/live/supervise_cs/metrics.json: {cache: false}]
     plots: [reports/live/supervise_cs/plots/metrics: {cache: false, x: step}, reports/figures/training/supervise_cs.png: {cache: false}]
   supervise_sn:
-    cmd: python -m stages.supervise --dataset sn --data data/prepared/sn --out models/supervise_sn --live reports/live/supervise_sn --curves reports/figures/training/supervise_sn.png
+    cmd: ${launch} -m stages.supervise --dataset sn --data data/prepared/sn --out models/supervise_sn --live reports/live/supervise_sn --curves reports/figures/training/supervise_sn.png
     deps: [stages/supervise.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/sn]
     params: *supervise_params
     outs: [models/supervise_sn]
     metrics: [reports/live/supervise_sn/metrics.json: {cache: false}]
     plots: [reports/live/supervise_sn/plots/metrics: {cache: false, x: step}, reports/figures/training/supervise_sn.png: {cache: false}]
   supervise_sun:
-    cmd: python -m stages.supervise --dataset sun --data data/prepared/sun --out models/supervise_sun --live reports/live/supervise_sun --curves reports/figures/training/supervise_sun.png
+    cmd: ${launch} -m stages.supervise --dataset sun --data data/prepared/sun --out models/supervise_sun --live reports/live/supervise_sun --curves reports/figures/training/supervise_sun.png
     deps: [stages/supervise.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/sun]
     params: *supervise_params
     outs: [models/supervise_sun]
@@ -85,28 +87,28 @@ stages:
     outs: [models/freeze_sun]
 
   bootstrap_sn2sn:
-    cmd: python -m stages.bootstrap --exp sn2sn --data data/prepared/sn --init models/supervise_sn --teacher models/freeze_sn --out models/bootstrap_sn2sn --live reports/live/bootstrap_sn2sn --curves reports/figures/training/bootstrap_sn2sn.png
+    cmd: ${launch} -m stages.bootstrap --exp sn2sn --data data/prepared/sn --init models/supervise_sn --teacher models/freeze_sn --out models/bootstrap_sn2sn --live reports/live/bootstrap_sn2sn --curves reports/figures/training/bootstrap_sn2sn.png
     deps: [stages/bootstrap.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/sn, models/supervise_sn, models/freeze_sn]
     params: [seed, device, precision, reproducible, models, bootstrap, experiments.sn2sn.supervised, experiments.sn2sn.weights, experiments.sn2sn.bootstrap, weights]
     outs: [models/bootstrap_sn2sn]
     metrics: [reports/live/bootstrap_sn2sn/metrics.json: {cache: false}]
     plots: [reports/live/bootstrap_sn2sn/plots/metrics: {cache: false, x: step}, reports/figures/training/bootstrap_sn2sn.png: {cache: false}]
   bootstrap_sun2sn:
-    cmd: python -m stages.bootstrap --exp sun2sn --data data/prepared/sn --init models/supervise_sun --teacher models/freeze_sun --out models/bootstrap_sun2sn --live reports/live/bootstrap_sun2sn --curves reports/figures/training/bootstrap_sun2sn.png
+    cmd: ${launch} -m stages.bootstrap --exp sun2sn --data data/prepared/sn --init models/supervise_sun --teacher models/freeze_sun --out models/bootstrap_sun2sn --live reports/live/bootstrap_sun2sn --curves reports/figures/training/bootstrap_sun2sn.png
     deps: [stages/bootstrap.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/sn, models/supervise_sun, models/freeze_sun]
     params: [seed, device, precision, reproducible, models, bootstrap.steps, bootstrap.batch_size, bootstrap.lr, bootstrap.pose_lr, bootstrap.pose_warmup_steps, bootstrap.scale_max, bootstrap.flip, bootstrap.lr_drop_at, bootstrap.checkpoint_every, bootstrap.log_every, bootstrap.workers, experiments.sun2sn.supervised, experiments.sun2sn.weights, experiments.sun2sn.bootstrap, weights.photometric, weights.ssim, weights.semantic_consistency, weights.semantic_prior]
     outs: [models/bootstrap_sun2sn]
     metrics: [reports/live/bootstrap_sun2sn/metrics.json: {cache: false}]
     plots: [reports/live/bootstrap_sun2sn/plots/metrics: {cache: false, x: step}, reports/figures/training/bootstrap_sun2sn.png: {cache: false}]
   bootstrap_cs2cs:
-    cmd: python -m stages.bootstrap --exp cs2cs --data data/prepared/cs --init models/supervise_cs --teacher models/freeze_cs --out models/bootstrap_cs2cs --live reports/live/bootstrap_cs2cs --curves reports/figures/training/bootstrap_cs2cs.png
+    cmd: ${launch} -m stages.bootstrap --exp cs2cs --data data/prepared/cs --init models/supervise_cs --teacher models/freeze_cs --out models/bootstrap_cs2cs --live reports/live/bootstrap_cs2cs --curves reports/figures/training/bootstrap_cs2cs.png
     deps: [stages/bootstrap.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/cs, models/supervise_cs, models/freeze_cs]
     params: [seed, device, precision, reproducible, models, bootstrap, experiments.cs2cs.supervised, experiments.cs2cs.weights, experiments.cs2cs.bootstrap, weights.photometric, weights.ssim, weights.semantic_consistency, weights.outlier, weights.depth_prior, weights.semantic_prior]
     outs: [models/bootstrap_cs2cs]
     metrics: [reports/live/bootstrap_cs2cs/metrics.json: {cache: false}]
     plots: [reports/live/bootstrap_cs2cs/plots/metrics: {cache: false, x: step}, reports/figures/training/bootstrap_cs2cs.png: {cache: false}]
   bootstrap_cs2k:
-    cmd: python -m stages.bootstrap --exp cs2k --data data/prepared/k --init models/supervise_cs --teacher models/freeze_cs --out models/bootstrap_cs2k --live reports/live/bootstrap_cs2k --curves reports/figures/training/bootstrap_cs2k.png
+    cmd: ${launch} -m stages.bootstrap --exp cs2k --data data/prepared/k --init models/supervise_cs --teacher models/freeze_cs --out models/bootstrap_cs2k --live reports/live/bootstrap_cs2k --curves reports/figures/training/bootstrap_cs2k.png
     deps: [stages/bootstrap.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/k, models/supervise_cs, models/freeze_cs]
     params: [seed, device, precision, reproducible, models, bootstrap.steps, bootstrap.batch_size, bootstrap.lr, bootstrap.pose_lr, bootstrap.scale_max, bootstrap.flip, bootstrap.lr_drop_at, bootstrap.batchnorm, bootstrap.checkpoint_every, bootstrap.log_every, bootstrap.workers, experiments.cs2k.supervised, experiments.cs2k.weights, experiments.cs2k.bootstrap, weights.photometric, weights.ssim, weights.semantic_consistency, weights.semantic_prior]
     outs: [models/bootstrap_cs2k]
@@ -116,16 +118,16 @@ stages:
   # Table III ablation: depth + ego-motion from scratch with the photometric, SSIM, smoothness and outlier
   # losses only, on the data and with the schedule and weights of the bootstrapped run it is compared with.
   selfsup_k:
-    cmd: python -m stages.selfsup --exp cs2k --data data/prepared/k --out models/selfsup_k --live reports/live/selfsup_k --curves reports/figures/training/selfsup_k.png
+    cmd: ${launch} -m stages.selfsup --exp cs2k --data data/prepared/k --out models/selfsup_k --live reports/live/selfsup_k --curves reports/figures/training/selfsup_k.png
     deps: [stages/selfsup.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/k]
     params: [seed, device, precision, reproducible, models.dispnet, models.posenet, selfsup, experiments.cs2k.selfsup, weights.photometric, weights.ssim, experiments.cs2k.weights.smoothness, experiments.cs2k.weights.outlier]
     outs: [models/selfsup_k]
     metrics: [reports/live/selfsup_k/metrics.json: {cache: false}]
     plots: [reports/live/selfsup_k/plots/metrics: {cache: false, x: step}, reports/figures/training/selfsup_k.png: {cache: false}]
   selfsup_sn:
-    cmd: python -m stages.selfsup --exp sn2sn --data data/prepared/sn --out models/selfsup_sn --live reports/live/selfsup_sn --curves reports/figures/training/selfsup_sn.png
+    cmd: ${launch} -m stages.selfsup --exp sn2sn --data data/prepared/sn --out models/selfsup_sn --live reports/live/selfsup_sn --curves reports/figures/training/selfsup_sn.png
     deps: [stages/selfsup.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/sn]
-    params: [seed, device, precision, reproducible, models.dispnet, models.posenet, selfsup, experiments.sn2sn.selfsup, weights.photometric, weights.ssim, weights.smoothness, weights.outlier]
+    params: [seed, device, precision, reproducible, models.dispnet, models.posenet, selfsup.batch_size, selfsup.lr, selfsup.pose_lr, selfsup.scale_max, selfsup.flip, selfsup.lr_drop_at, selfsup.checkpoint_every, selfsup.log_every, selfsup.workers, experiments.sn2sn.selfsup, weights.photometric, weights.ssim, weights.smoothness, weights.outlier]
     outs: [models/selfsup_sn]
     metrics: [reports/live/selfsup_sn/metrics.json: {cache: false}]
     plots: [reports/live/selfsup_sn/plots/metrics: {cache: false, x: step}, reports/figures/training/selfsup_sn.png: {cache: false}]

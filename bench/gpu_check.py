@@ -78,10 +78,11 @@ class Case:
 
 
 def stage_command(cmd: str) -> tuple[str, list[str]]:
-    """dvc.yaml's `python -m stages.<name> args...` -> ("stages.<name>", args)."""
+    """dvc.yaml's `python -m stages.<name> args...` or `${launch} -m ...` -> ("stages.<name>", args)."""
     parts = shlex.split(cmd)
-    if parts[:2] != ["python", "-m"]:
-        raise ValueError(f"dvc.yaml: expected a `python -m stages.<name> ...` command, got {cmd!r}")
+    if parts[0] not in ("python", "${launch}") or parts[1:2] != ["-m"]:
+        raise ValueError(f"dvc.yaml: expected a `python -m stages.<name> ...` or `${{launch}} -m ...` command, "
+                         f"got {cmd!r}")
     return parts[2], parts[3:]
 
 

@@ -62,8 +62,10 @@ def copy_project(dest: Path) -> Path:
 
 def dryrun_params(paper: dict, raw: dict[str, Path], caps: dict = SPLIT_CAPS) -> dict:
     """profiles/paper.yaml (as a dict) pointed at the fixtures, with the dry run's step counts, split caps and
-    checkpoint cadence; every other value (resolutions, widths, batch sizes, weights) is the paper's."""
+    checkpoint cadence, launched as one process (the CPU has no GPUs for torchrun's one per GPU); every other value
+    (resolutions, widths, batch sizes, weights) is the paper's."""
     params = copy.deepcopy(paper)
+    params["launch"] = "python"
     ds = params["datasets"]
     ds["cs"]["root"] = str(raw["cityscapes"])
     ds["k"]["root"] = str(raw["kitti_raw"])

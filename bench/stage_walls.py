@@ -76,11 +76,12 @@ def run_stage(tree: Path, stage: str) -> float:
     spec = stage_spec(tree, stage)
     link_inputs(tree, spec)
     cmd = spec["cmd"]
-    if not cmd.startswith("python "):
-        raise SystemExit(f"{tree / 'dvc.yaml'}: stage {stage!r} does not start with `python `: {cmd!r}")
+    program, _, rest = cmd.partition(" ")
+    if program not in ("python", "${launch}"):  # one process here, whatever params.yaml's launcher
+        raise SystemExit(f"{tree / 'dvc.yaml'}: stage {stage!r} does not start with `python ` or `${{launch}} `: "
+                         f"{cmd!r}")
     start = time.perf_counter()
-    done = subprocess.run(f"{sys.executable} {cmd[len('python '):]}", shell=True, cwd=tree, capture_output=True,
-                          text=True)
+    done = subprocess.run(f"{sys.executable} {rest}", shell=True, cwd=tree, capture_output=True, text=True)
     seconds = time.perf_counter() - start
     if done.returncode != 0:
         raise SystemExit(f"{stage} in {tree} failed ({done.returncode}):\n{done.stderr[-3000:]}")

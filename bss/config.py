@@ -149,6 +149,16 @@ def one_of(choices: tuple[str, ...]) -> Check:
     return lambda value: None if value in choices else f"expected one of {list(choices)}, got {value!r}"
 
 
+LAUNCHERS = ("python", "python3", "torchrun")  # what a training stage's command may start with
+
+
+def launcher(value) -> str | None:
+    """A command that runs `-m stages.<stage> ...`: python, or torchrun with its options."""
+    program = value.split()[0].rsplit("/", 1)[-1] if value.strip() else ""
+    return None if program in LAUNCHERS else (f"expected a command starting with one of {list(LAUNCHERS)} (e.g. "
+                                               f"'torchrun --standalone --nproc_per_node=gpu'), got {value!r}")
+
+
 def probability(value) -> str | None:
     return None if 0 <= value < 1 else f"must be in [0, 1), got {value!r}"
 
@@ -316,6 +326,8 @@ class Params(_Node):
     precision: str = param("training's autocast: auto = bf16 on a CUDA device with native bf16, else fp32; "
                            "bf16 on the CPU only when set", one_of(PRECISIONS))
     reproducible: bool = param("pin torch's CPU kernels to AVX2 and the threads to the cores (bss.cpu_pins)")
+    launch: str = param("what dvc.yaml's training commands start with: python (one process) or torchrun with its "
+                        "options (one process per GPU)", launcher)
     datasets: dict[str, DatasetConfig] = param("the datasets by name", keys=("dataset", DATASETS), nonempty=True)
     models: ModelsConfig = param("the three networks")
     supervise: ScheduleConfig = param("stage 1's schedule")

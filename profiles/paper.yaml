@@ -7,6 +7,7 @@ seed: 0
 device: auto
 precision: auto    # bf16 autocast on a GPU with native bf16 (Ampere and later), else fp32
 reproducible: false  # the CPU pins of bss.cpu_pins: no use on a GPU
+launch: torchrun --standalone --nproc_per_node=gpu  # the training stages' launcher: one DDP process per GPU (python: one process)
 
 datasets:
   cs:
@@ -109,7 +110,7 @@ weights:
   semantic_prior: 1.5
 
 experiments:
-  sn2sn: {supervised: sn, video: sn, test: sn, weights: {}, bootstrap: {}, selfsup: {}}
+  sn2sn: {supervised: sn, video: sn, test: sn, weights: {}, bootstrap: {}, selfsup: {steps: 100000}}
   sun2sn: {supervised: sun, video: sn, test: sn, weights: {smoothness: 0.01, outlier: 0.07, depth_prior: 0.03},
            bootstrap: {batchnorm: batch}, selfsup: {}}
   cs2cs: {supervised: cs, video: cs, test: cs, weights: {smoothness: 0.07}, bootstrap: {}, selfsup: {}}

@@ -7,6 +7,8 @@ device: auto       # auto = CUDA when present, else CPU
 precision: auto    # training steps: auto = bf16 autocast on a CUDA GPU with native bf16, else fp32; fp32 | bf16
 reproducible: true # CPU: pin torch's kernels to AVX2 and the threads to the cores, so that a seed trains to the
                    # same bits on every AVX2 CPU however busy (docs/training.md, "What is the same on every CPU")
+launch: python     # the training stages' launcher (dvc.yaml): python, one process; on a machine with N GPUs
+                   # torchrun --standalone --nproc_per_node=gpu trains each stage on all of them (docs/gpu.md)
 
 datasets:
   # source: synthetic (a rendered stand-in world of the same name) or a real adapter:
@@ -106,7 +108,7 @@ experiments:       # supervised data -> self-supervised data, tested on `test`
     test: sn
     weights: {}
     bootstrap: {}
-    selfsup: {}
+    selfsup: {steps: 3}
   sun2sn:
     supervised: sun
     video: sn

@@ -13,6 +13,8 @@ import time
 from pathlib import Path
 from typing import Callable
 
+from tqdm import tqdm
+
 from bss.errors import NonFiniteLossError  # not bss.train.loop: no stage needs torch for this
 from bss.report.timings import record_dvc_stage
 
@@ -38,6 +40,8 @@ def run_main(main: Callable[[], object]) -> int:
             raise
         # KeyError's str() is the repr of its argument; its message is the argument itself.
         message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        for bar in list(getattr(tqdm, "_instances", ())):  # end a progress bar's line: the error gets its own
+            bar.close()
         print(f"{_stage_name(main)}: {message}", file=sys.stderr)
         return 1
     record_dvc_stage(time.perf_counter() - start)

@@ -37,7 +37,7 @@ import yaml
 
 from bss.config import DatasetConfig
 from bss.data.snippets import write_prepared
-from bss.data.sources import SOURCES
+from bss.data.sources import SOURCES, camera_model
 from bss.losses import SnippetTerms
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -124,7 +124,8 @@ def make_prepared(out_dir: Path, world: str = "cs", splits: dict[str, int] | Non
                         splits=dict(splits or TINY_SPLITS), options={"camera": camera})
     classes, sources = SOURCES["synthetic"](world, cfg)
     write_prepared(out_dir, dataset=world, source="synthetic", classes=classes, height=height, width=width,
-                   splits=sources, workers=1, progress=False)
+                   splits=sources, workers=1, progress=False,
+                   extra_manifest={"camera": camera_model(world, cfg)})  # as stages.prepare records it
     return out_dir
 
 

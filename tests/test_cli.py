@@ -29,3 +29,20 @@ def test_tabulate_and_the_cli_import_no_torch():
             "print(sorted(m for m in ('torch', 'bss.train.loop') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def test_an_error_raised_under_an_open_progress_bar_starts_its_own_line(capsys):
+    """prepare's bar is open when a damaged pose file is found: the error must not be glued to the bar's line."""
+    from tqdm import tqdm
+
+    from bss.config import ConfigError
+
+    def main():
+        bar = tqdm(total=10, desc="prepare k")  # stderr, as the stages' bars
+        bar.update(3)
+        raise ConfigError("05.txt, line 10: expected 12 finite floats")
+
+    assert run_main(main) == 1
+    err = capsys.readouterr().err
+    assert "\ntest_cli: 05.txt, line 10: expected 12 finite floats\n" in err and "3/10" in err
+    assert err.endswith("\n") and err.count("test_cli:") == 1

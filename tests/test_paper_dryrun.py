@@ -43,6 +43,7 @@ def test_dryrun_params_change_only_steps_caps_and_cadence(tmp_path):
         assert params[schedule]["batch_size"] == paper[schedule]["batch_size"]
         assert params[schedule]["steps"] == paper_dryrun.STEPS and params[schedule]["workers"] == paper[schedule]["workers"]
     assert params["models"] == paper["models"] and params["weights"] == paper["weights"]
+    assert paper["launch"].startswith("torchrun") and params["launch"] == "python"
     for exp, cfg in params["experiments"].items():  # an experiment's own schedule keys follow the dry run's too
         assert cfg["bootstrap"].get("pose_warmup_steps", paper_dryrun.POSE_WARMUP_STEPS) == paper_dryrun.POSE_WARMUP_STEPS
         assert cfg["selfsup"].get("steps", paper_dryrun.STEPS) == paper_dryrun.STEPS

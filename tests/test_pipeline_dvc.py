@@ -86,7 +86,7 @@ def _covered(key: str, declared: list[str]) -> bool:
 
 def test_each_stage_reads_only_the_params_it_declares(project):
     stages = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
-    by_command = {stage["cmd"].removeprefix("python -m "): name for name, stage in stages.items()}
+    by_command = {re.sub(r"^(python|\$\{launch\}) -m ", "", stage["cmd"]): name for name, stage in stages.items()}
     seen = {}
     for dump in project["record"].glob("*.json"):
         record = json.loads(dump.read_text())
@@ -140,7 +140,8 @@ def test_every_prepare_and_training_stage_is_saved_to_the_run_cache(project):
         assert not uncached, f"{name}: uncached outs {uncached} keep it out of the run cache; declare them as plots"
     saved = {yaml.safe_load(entry.read_text())["cmd"] for entry in (project["dir"] / ".dvc/cache/runs").rglob("*")
              if entry.is_file()}
-    assert {stages[name]["cmd"] for name in slow} <= saved
+    launch = yaml.safe_load((project["dir"] / "params.yaml").read_text())["launch"]  # as DVC interpolates it
+    assert {stages[name]["cmd"].replace("${launch}", launch) for name in slow} <= saved
 
 
 def _status_after(project, change) -> dict:

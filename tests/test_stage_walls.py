@@ -21,7 +21,8 @@ def test_a_stage_is_read_from_its_dvc_yaml_and_an_unknown_one_is_named(tmp_path)
 
 def test_every_default_stage_is_in_the_projects_dvc_yaml():
     for stage in stage_walls.STAGES:
-        assert stage_walls.stage_spec(stage_walls.ROOT, stage)["cmd"].startswith("python -m stages.")
+        assert stage_walls.stage_spec(stage_walls.ROOT, stage)["cmd"].startswith(("python -m stages.",
+                                                                                  "${launch} -m stages."))
 
 
 def test_only_data_and_model_inputs_are_linked_and_a_missing_one_is_named(tmp_path, monkeypatch):

@@ -203,6 +203,7 @@ def test_evaluate_stage_then_tabulate_end_to_end(tmp_path, tiny_data, tiny_param
             save_model(tmp_path / folder / name, build_model(arch, **cfgs[arch]), arch, cfgs[arch])
     (tmp_path / "boot" / "config.json").write_text(json.dumps(
         {"stage": "bootstrap_cs2k", "schedule": {"steps": 300, "pose_warmup_steps": 1500, "batchnorm": "batch"}}))
+    (tmp_path / "sup" / "config.json").write_text(json.dumps({"stage": "supervise_cs", "camera": "perfect"}))
     reports = tmp_path / "reports"
     metrics = evaluate_stage.main([
         "--exp", "cs2k", "--data", str(data), "--sup", str(tmp_path / "sup"), "--boot", str(tmp_path / "boot"),
@@ -223,7 +224,9 @@ def test_evaluate_stage_then_tabulate_end_to_end(tmp_path, tiny_data, tiny_param
     assert info["data"]["source"] == "synthetic" and info["depth"]["protocol"].startswith("eigen")
     assert info["widths"] == {"adapnet": 0.0625, "dispnet": 0.125, "posenet": 0.125}
     assert info["training"] == {"boot": {"stage": "bootstrap_cs2k", "schedule": {
-        "steps": 300, "pose_warmup_steps": 1500, "batchnorm": "batch"}}}  # the self folder has no config.json
+        "steps": 300, "pose_warmup_steps": 1500, "batchnorm": "batch"}},
+        "sup": {"stage": "supervise_cs", "camera": "perfect"}}  # the self folder has no config.json
+    assert info["data"]["camera"] == "perfect"  # tiny_data renders without the camera
     sizes = {Path(f["path"]).name: Image.open(f["path"]).size for f in info["figures"]}
     w, h = figures.figure_size(2, 5, 1 / 3, figures.legend_height(11 + 4))
     assert sizes["qualitative.png"] == (round(w * figures.DPI), round(h * figures.DPI))
@@ -234,7 +237,8 @@ def test_evaluate_stage_then_tabulate_end_to_end(tmp_path, tiny_data, tiny_param
     t2 = pd.read_csv(reports / "tables" / "table2.csv")
     assert t2.loc[4, "Mean"] == round(saved["sup_miou"], 1)
     md3 = (reports / "tables" / "table3.md").read_text()
-    assert "Ours (96x32)" in md3 and "cs2k: synthetic stand-in for KITTI, 96x32" in md3
+    assert "Ours (96x32)" in md3 and "cs2k: synthetic stand-in for KITTI through a perfect camera, 96x32" in md3
+    assert "stage 1's frames through a perfect camera" in md3
     assert "stage 2: 1500 pose warm-up + 300 joint steps, student BatchNorm batch" in md3
     t3 = pd.read_csv(reports / "tables" / "table3.csv")
     const = t3[t3["Method"] == "Constant depth, median-scaled (k test, 96x32)"]

@@ -17,7 +17,7 @@ from bss.data.sources import synthetic_source
 from bss.data.synthetic import camera as cameras
 from bss.evaluate.drives import WarpError, true_warp_error
 
-SNIPPETS = 12  # probe-kind snippets per world
+SNIPPETS = 8  # probe-kind snippets per world
 SHEET_SNIPPETS = 2  # of them on the contact sheet (middle frames, clean beside camera)
 ERRORS = ("warped", "unwarped", "ssim_warped", "ssim_unwarped", "visible")
 

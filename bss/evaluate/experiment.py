@@ -130,9 +130,10 @@ def evaluate_experiment(exp: str, data_dir, folders: Mapping[str, Path | None], 
 
 
 def training_record(folder: Path) -> dict:
-    """What info.json keeps of a training stage's config.json: its stage, schedule and (stage 2) BatchNorm mode."""
+    """What info.json keeps of a training stage's config.json: its stage, schedule, (stage 2) BatchNorm mode and
+    the camera of its data (synthetic worlds)."""
     config = read_json(folder / "config.json", "training config")
-    return {key: config[key] for key in ("stage", "schedule", "batchnorm") if key in config}
+    return {key: config[key] for key in ("stage", "schedule", "batchnorm", "camera") if key in config}
 
 
 def evaluate_segmentation(s: Setting, folders: Mapping[str, Path | None]) -> Section:

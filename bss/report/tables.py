@@ -61,13 +61,19 @@ def describe_data(exp: str, info: dict) -> str:
     kind = f"synthetic stand-in for {name}" if data.get("source") == "synthetic" else \
         f"real {name} ({data.get('source')})"
     if data.get("camera"):
-        kind += f" through {'a perfect camera' if data['camera'] == 'perfect' else 'the camera of ' + data['camera']}"
+        kind += f" through {_camera_phrase(data['camera'])}"
     widths = ", ".join(f"{arch} {w:g}" for arch, w in sorted(info.get("widths", {}).items()))
     boot = info.get("training", {}).get("boot", {}).get("schedule", {})
     stage2 = (f"; stage 2: {boot['pose_warmup_steps']} pose warm-up + {boot['steps']} joint steps, student "
               f"BatchNorm {boot['batchnorm']}" if "batchnorm" in boot else "")
+    sup_camera = info.get("training", {}).get("sup", {}).get("camera")
+    stage1 = f"; stage 1's frames through {_camera_phrase(sup_camera)}" if sup_camera else ""
     return (f"{exp}: {kind}, {data.get('width')}x{data.get('height')} (WxH), "
-            f"{data.get('n_test', '?')} test images; model widths: {widths or 'unknown'}{stage2}")
+            f"{data.get('n_test', '?')} test images; model widths: {widths or 'unknown'}{stage2}{stage1}")
+
+
+def _camera_phrase(camera: str) -> str:
+    return "a perfect camera" if camera == "perfect" else f"the camera of {camera}"
 
 
 def _num(value, digits):

@@ -317,7 +317,8 @@ def _snippets(data_dir: Path, schedule: PoseScheduleConfig, seed: int, teacher_d
 def _common_config(stage: str, exp: str, data_dir: Path, schedule: ScheduleConfig, weights: LossWeights,
                    seed: int, world_size: int) -> dict[str, Any]:
     return {"stage": stage, "experiment": exp, "data": str(data_dir),
-            "data_manifest_sha256": file_sha256(data_dir / MANIFEST), "weights": weights.as_dict(),
+            "data_manifest_sha256": file_sha256(data_dir / MANIFEST), "camera": read_manifest(data_dir).get("camera"),
+            "weights": weights.as_dict(),
             "schedule": dataclasses.asdict(schedule), "seed": seed, "world_size": world_size,
             "optimizer": "Adam"}
 

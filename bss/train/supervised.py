@@ -126,7 +126,7 @@ def run(*, dataset: str, data_dir: str | Path, out_dir: str | Path, live_dir: st
         seg = build_model("adapnet", **seg_cfg, init=adapnet.init)
         config = {
             "stage": f"supervise_{dataset}", "dataset": dataset, "data": str(data_dir), "classes": classes,
-            "data_manifest_sha256": file_sha256(data_dir / MANIFEST),
+            "data_manifest_sha256": file_sha256(data_dir / MANIFEST), "camera": read_manifest(data_dir).get("camera"),
             "models": {"dispnet": depth_cfg, "adapnet": seg_cfg},
             "init": {"dispnet": file_record(dispnet.init), "adapnet": file_record(adapnet.init)},
             "schedule": dataclasses.asdict(schedule), "seed": seed, "world_size": runtime.world_size,
