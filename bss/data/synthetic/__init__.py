@@ -2,9 +2,11 @@
 
 A small numpy ray caster over analytic primitives (oriented boxes, vertical cylinders, spheres, the ground
 plane and room shells). Textures live in each object's own coordinates and shading is Lambertian with a
-fixed light, so a static surface looks the same from every view: the photometric assumption of the paper's
-eq. (2) holds exactly up to sampling. Texture octaves finer than the pixel footprint are faded out (the
-footprint is known analytically from depth), which keeps sampling differences between views small.
+fixed light, so a static surface's radiance is the same from every view: the photometric assumption of the
+paper's eq. (2) holds exactly up to sampling. Texture octaves finer than the pixel footprint are faded out (the
+footprint is known analytically from depth), which keeps sampling differences between views small. The stored
+frames then pass through the world's camera (`WorldSpec.camera`, bss.data.synthetic.camera: auto-exposure,
+noise, motion blur, vignetting, flare), whose errors change from frame to frame as a real camera's do.
 Cars, cyclists and walking pedestrians move, so the outlier mask (eq. 6) has real violations to find.
 
 The worlds (classes of bss.data.classes; the gap between cs and k is palette, light and object mix, not
@@ -25,7 +27,8 @@ Hand-written rather than a graphics library because none is installed and the wo
 per-pixel depth, labels and poses; everything is vectorised per object over its screen-space bounding box.
 
 Modules: noise (texture building blocks), scene (primitives, light, cameras), materials (albedo and
-shading), raycast (the renderer), outdoor (cs, k), items (furniture), indoor (sn, sun). This module turns
+shading), raycast (the renderer), camera (each dataset's camera), outdoor (cs, k), items (furniture), indoor
+(sn, sun). This module turns
 a dataset item reference into rendered views (`render_item`); it lives here, not in a submodule, because
 prepared shards record the loader by its module and name (bss.data.snippets), which must stay the same.
 """
