@@ -83,6 +83,7 @@ def test_an_experiments_schedule_key_beats_the_top_level_one_and_the_rest_is_inh
     raw["bootstrap"]["pose_warmup_steps"] = 111
     raw["experiments"]["cs2k"]["bootstrap"] = {"pose_warmup_steps": 900, "batchnorm": "batch"}
     raw["experiments"]["cs2k"]["selfsup"] = {"steps": 1234}
+    raw["experiments"]["sn2sn"]["selfsup"] = {}  # inherits every key
     params = parse_params(raw)
     cs2k, sn2sn = params.resolved_bootstrap("cs2k"), params.resolved_bootstrap("sn2sn")
     assert (cs2k.steps, cs2k.pose_warmup_steps, cs2k.batchnorm) == (777, 900, "batch")
