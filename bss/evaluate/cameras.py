@@ -15,11 +15,10 @@ from bss.config import Params
 from bss.data import synthetic
 from bss.data.sources import synthetic_source
 from bss.data.synthetic import camera as cameras
-from bss.evaluate.drives import WarpError, true_warp_error
+from bss.evaluate.drives import WarpError, mean_errors, true_warp_error
 
 SNIPPETS = 8  # probe-kind snippets per world
 SHEET_SNIPPETS = 2  # of them on the contact sheet (middle frames, clean beside camera)
-ERRORS = ("warped", "unwarped", "ssim_warped", "ssim_unwarped", "visible")
 
 
 def _snippets(params: Params, ds: str, camera: bool, count: int) -> list:
@@ -39,10 +38,6 @@ def snippet_errors(sample) -> list[WarpError]:
                             poses[1]) for s in (0, 2)]
 
 
-def _mean(errors: list[WarpError]) -> dict:
-    return {name: float(np.mean([getattr(e, name) for e in errors])) for name in ERRORS}
-
-
 def camera_report(params: Params, count: int = SNIPPETS) -> tuple[dict, list]:
     """{dataset: {camera model, clean: errors, camera: errors}} for every synthetic dataset of `params`, and the
     contact sheet's rows (caption, [clean middle frame, camera middle frame, ...])."""
@@ -54,8 +49,8 @@ def camera_report(params: Params, count: int = SNIPPETS) -> tuple[dict, list]:
         clean, shot = _snippets(params, ds, False, count), _snippets(params, ds, True, count)
         report[ds] = {"world": world, "camera": cameras.CAMERAS[world].model,
                       "used": bool((cfg.options or {}).get("camera", synthetic.WorldSpec.camera)),
-                      "clean": _mean([e for s in clean for e in snippet_errors(s)]),
-                      "through_camera": _mean([e for s in shot for e in snippet_errors(s)])}
+                      "clean": mean_errors([e for s in clean for e in snippet_errors(s)]),
+                      "through_camera": mean_errors([e for s in shot for e in snippet_errors(s)])}
         frames = [image for a, b in zip(clean[:SHEET_SNIPPETS], shot[:SHEET_SNIPPETS])
                   for image in (a.images[1], b.images[1])]
         rows.append((f"datasets.{ds}\nperfect | {world}'s camera", frames))

@@ -24,6 +24,7 @@ from bss.data.synthetic import camera as cameras
 from bss.evaluate import odometry
 from bss.evaluate.baselines import ConstantVelocity, ZeroMotion
 from bss.geometry import pose_vec2mat
+from bss.loss_equations import ssim
 
 TEST_DRIVES = ("09", "10")
 SPLITS = {"09": "odom_09", "10": "odom_10"}  # the prepared split of each test drive
@@ -70,16 +71,11 @@ class WarpError:
 
 
 def dssim(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """1 - SSIM (H, W) of two (H, W, 3) images in [0, 1], mean over channels: eq. 3's 3x3 box windows with
-    reflection padding and c1 = 0.01^2, c2 = 0.03^2 (bss.loss_equations.ssim in numpy)."""
-    def mean(t):
-        return cv2.blur(t, (3, 3), borderType=cv2.BORDER_REFLECT_101)
+    """1 - SSIM (H, W) of two (H, W, 3) images in [0, 1], mean over channels: eq. 3's (bss.loss_equations.ssim)."""
+    def chw(x):
+        return torch.from_numpy(np.ascontiguousarray(x.transpose(2, 0, 1), np.float32))[None]
 
-    mu_a, mu_b = mean(a), mean(b)
-    var_a, var_b, cov = mean(a * a) - mu_a * mu_a, mean(b * b) - mu_b * mu_b, mean(a * b) - mu_a * mu_b
-    c1, c2 = 0.01 ** 2, 0.03 ** 2
-    ssim = (2 * mu_a * mu_b + c1) * (2 * cov + c2) / ((mu_a * mu_a + mu_b * mu_b + c1) * (var_a + var_b + c2))
-    return 1 - ssim.mean(-1)
+    return 1 - ssim(chw(a), chw(b))[0].mean(0).numpy()
 
 
 def true_warp_error(img0, d0, img1, d1, K, T0, T1) -> WarpError:
@@ -132,7 +128,8 @@ def render_views(world: OutdoorWorld, frames: list[int], height: int, width: int
     return [(cameras.quantise(v.radiance), shot, v.depth, v.pose) for v, shot in zip(views, shots)], K
 
 
-def _mean_errors(errors: list[WarpError]) -> dict:
+def mean_errors(errors: list[WarpError]) -> dict:
+    """The reported fields of `errors` (all but the median), averaged."""
     return {name: float(np.mean([getattr(e, name) for e in errors]))
             for name in ("warped", "unwarped", "visible", "ssim_warped", "ssim_unwarped")}
 
@@ -149,7 +146,7 @@ def warp_check(world: OutdoorWorld, height: int, width: int, count: int = CHECK_
             shot.append(true_warp_error(a[1], a[2], b[1], b[2], K, a[3], b[3]))
         out[kind] = {"frames": [int(f) for f in frames],
                      "turn_deg": float(np.degrees(np.abs(np.diff(world.track.heading))[frames]).mean()),
-                     **_mean_errors(clean), "camera": _mean_errors(shot)}
+                     **mean_errors(clean), "camera": mean_errors(shot)}
     return out
 
 
