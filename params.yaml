@@ -101,7 +101,8 @@ bootstrap:         # stage 2: the student fine-tunes the supervised nets beside 
   lr_drop_at: 1.0
   # batchnorm: the student's AdapNet++ BatchNorm. frozen: the supervised running statistics (the student starts
   # equal to its teacher); batch: the paper's (AdapNet++'s training graph: the batch's statistics, running
-  # averages at momentum 0.01 = TF's decay 0.99 for evaluation). Per experiment below (docs/training.md).
+  # averages at momentum 0.01 = TF's decay 0.99 for evaluation); reestimate: teacher and student take the video's
+  # statistics (AdaBN over 200 snippets) before the joint phase, then frozen. Per experiment below (docs/training.md).
   batchnorm: frozen
   checkpoint_every: 200
   log_every: 10
@@ -154,7 +155,7 @@ experiments:       # supervised data -> self-supervised data (cs2k: Cityscapes -
     video: cs
     test: cs
     weights: {smoothness: 0.07}
-    bootstrap: {}
+    bootstrap: {batchnorm: reestimate}  # the cs snippets' statistics: +1.04 mIoU on seed 0 (docs/training.md)
     selfsup: {}
   cs2k:
     supervised: cs

@@ -34,7 +34,7 @@ DATASETS = ("cs", "k", "sn", "sun")
 SOURCES = ("synthetic", "kitti_raw", "cityscapes", "scannet", "sunrgbd")
 DEVICES = ("auto", "cpu", "cuda")
 PRECISIONS = ("auto", "fp32", "bf16")  # of the training steps; evaluation is always fp32
-BATCHNORM_MODES = ("frozen", "batch")  # the bootstrapped student's BatchNorm (bss.train.bootstrap)
+BATCHNORM_MODES = ("frozen", "batch", "reestimate")  # the bootstrapped student's BatchNorm (bss.train.bootstrap)
 
 
 # Which params a stage really reads, so a test can hold it to what dvc.yaml declares (DVC reruns a stage only
@@ -284,8 +284,9 @@ class BootstrapConfig(PoseScheduleConfig):
 
     pose_warmup_steps: int = param("steps that train only the pose net, through the teacher's depth, before all "
                                    "three networks train together (0: none)", at_least(0))
-    batchnorm: str = param("the student's BatchNorm: frozen (the supervised running statistics) or batch (the batch's "
-                           "statistics while training, running averages at momentum 0.01 for evaluation)",
+    batchnorm: str = param("the student's BatchNorm: frozen (the supervised running statistics), batch (the batch's "
+                           "statistics while training, running averages at momentum 0.01 for evaluation) or "
+                           "reestimate (the video's statistics, re-estimated before the joint phase, then frozen)",
                            one_of(BATCHNORM_MODES))
 
 

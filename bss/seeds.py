@@ -33,7 +33,7 @@ MIN_SEEDS = 3  # fewer cannot tell a gain from the spread it is compared with
 # The numbers reported, in table order, as reports/metrics/<exp>.json names them (prefix: which predictor).
 # Absent ones are left out: only cs2k and sn2sn have a self-supervised run, only cs2k has odometry.
 KEYS = (
-    "sup_miou", "boot_miou",
+    "sup_miou", "adabn_miou", "boot_miou",
     "sup_abs_rel", "self_abs_rel", "boot_abs_rel", "const_abs_rel",
     "sup_scale", "self_scale", "boot_scale",
     "self_ate09_mean", "boot_ate09_mean", "zero_ate09_mean", "cv_ate09_mean",
@@ -43,7 +43,8 @@ KEYS = (
     "self_rpe_rot_spread_deg", "boot_rpe_rot_spread_deg", "true_rpe_rot_spread_deg",
     "consistency_vote_gain", "consistency_vote_miou_gain", "consistency_clean_vote_miou_gain",
 )
-PREDICTORS = {"sup": "supervised", "self": "self-supervised", "boot": "bootstrapped",
+PREDICTORS = {"sup": "supervised", "adabn": "supervised with the video's BatchNorm statistics (AdaBN)",
+              "self": "self-supervised", "boot": "bootstrapped",
               "const": "constant depth", "zero": "zero motion", "cv": "constant velocity", "true": "true motion",
               "consistency": "consistency diagnostic:"}
 QUANTITIES = {"miou": "mean IoU (%)", "abs_rel": "AbsRel", "scale": "scale",
@@ -66,6 +67,7 @@ class Claim:
 
 CLAIMS = (
     Claim("boot_miou", "sup_miou", True),          # Tables I, II
+    Claim("boot_miou", "adabn_miou", True),        # more than the video's statistics alone?
     Claim("boot_abs_rel", "sup_abs_rel", False),   # Table III
     Claim("boot_abs_rel", "self_abs_rel", False),  # Table III
     Claim("boot_abs_rel", "const_abs_rel", False),
@@ -97,10 +99,12 @@ class Target:
 
 # The paper's segmentation claim (Tables I-II) on every experiment; cs2k's Table IV claims: the bootstrapped
 # pose net beats straight ahead and the self-supervised net on both test drives, and reads each probe
-# snippet's rotation and direction of travel better than the trivial predictors. The self-supervised net
-# against straight ahead is reported, not held (it tied on 09 over six seeds).
+# snippet's rotation and direction of travel better than the trivial predictors. Reported, not held: the
+# self-supervised net against straight ahead (it tied on 09 over six seeds), and the bootstrapped mean IoU against
+# the supervised net with the video's BatchNorm statistics (what stage 2 adds beyond them).
 TARGETS = (
     *(Target(exp, Claim("boot_miou", "sup_miou", True)) for exp in ("sn2sn", "sun2sn", "cs2cs", "cs2k")),
+    *(Target(exp, Claim("boot_miou", "adabn_miou", True), kept=False) for exp in ("sn2sn", "sun2sn", "cs2cs", "cs2k")),
     *(Target("cs2k", Claim(f"boot_ate{d}_mean", f"{ref}_ate{d}_mean", False)) for ref in ("cv", "self")
       for d in ("09", "10")),
     Target("cs2k", Claim("boot_rpe_rot_deg", "zero_rpe_rot_deg", False)),

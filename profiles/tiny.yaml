@@ -121,7 +121,7 @@ experiments:       # supervised data -> self-supervised data, tested on `test`
     video: cs
     test: cs
     weights: {smoothness: 0.07}
-    bootstrap: {}
+    bootstrap: {batchnorm: reestimate}
     selfsup: {}
   cs2k:
     supervised: cs

@@ -114,7 +114,7 @@ def test_unknown_schedule_key_of_an_experiment_names_itself_and_the_experiment(r
     ("steps", 0, "must be positive, got 0"),
     ("steps", 1.5, "expected an integer, got 1.5"),
     ("lr_drop_at", 2.0, "must be in (0, 1], got 2.0"),
-    ("batchnorm", "train", "expected one of ['frozen', 'batch'], got 'train'"),
+    ("batchnorm", "train", "expected one of ['frozen', 'batch', 'reestimate'], got 'train'"),
 ])
 def test_an_experiments_schedule_value_is_checked_as_the_top_level_one(raw, key, value, expected):
     raw["experiments"]["sun2sn"]["bootstrap"] = {key: value}

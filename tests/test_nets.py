@@ -7,7 +7,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from bss.nets import (AdapNetPP, CheckpointError, DepthOutput, DispNet, PoseNet, build_model, init_from_resnet,
-                      load_model, preferred_memory_format, save_model, to_device)
+                      load_model, preferred_memory_format, reestimate_batchnorm, save_model, to_device)
 import bss.nets.adapnet as adapnet_module
 from bss.nets.adapnet import LOSS_WEIGHTS, MultiscaleConv, conv_bn
 
@@ -446,3 +446,20 @@ def test_adapnet_eval_with_folded_batchnorm_equals_the_unfolded_network(monkeypa
     monkeypatch.setattr(adapnet_module, "conv_bn", lambda conv, bn, y: bn(conv(y)))
     for a, b in zip(folded, net(x)):
         torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-10)
+
+
+def test_reestimate_batchnorm_averages_the_batches_statistics_and_changes_no_weight():
+    net = nn.Sequential(nn.BatchNorm2d(2, momentum=0.3), nn.Dropout(0.5))
+    net[0].running_mean.fill_(5.0)
+    net.train()
+    net[1].train()
+    weights = {k: v.clone() for k, v in net.named_parameters()}
+    a = torch.tensor([1.0, 3.0, 5.0, 7.0]).view(4, 1, 1, 1).expand(4, 2, 1, 2).contiguous()  # each channel 1,3,5,7
+    b = torch.full((4, 2, 1, 2), 2.0)
+    reestimate_batchnorm(net, [a, b], "cpu")
+    bn = net[0]
+    # torch's cumulative average over the 2 batches: means 4 and 2; unbiased variances 40/7 (8 values) and 0.
+    assert torch.allclose(bn.running_mean, torch.full((2,), 3.0))
+    assert torch.allclose(bn.running_var, torch.full((2,), 20 / 7))
+    assert not bn.training and net[1].training and bn.momentum == 0.3
+    assert all(torch.equal(weights[k], v) for k, v in net.named_parameters())

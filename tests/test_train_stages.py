@@ -9,15 +9,16 @@ from pathlib import Path
 
 import pytest
 import torch
+from torch import nn
 
 from bss.config import load_params
 from bss.data.classes import CLASSES
-from bss.data.snippets import FORMAT_VERSION, PreparedSplit, SnippetDataset
+from bss.data.snippets import FORMAT_VERSION, PreparedSplit, SnippetDataset, snippet_frame_batches
 from bss.losses import RECON_TERMS, TERM_NAMES, reconstruction_errors
-from bss.nets import CheckpointError, build_model, load_model, save_model
+from bss.nets import CheckpointError, build_model, load_model, reestimate_batchnorm, save_model, to_device
 from bss.train import bootstrap as bootstrap_module
 from bss.train.bootstrap import (PAPER_WIDTH, BootstrapLoss, PoseWarmupLoss, camera_ratio, freeze, teacher_disparity,
-                                 smoothness_at_resolution, teacher_focal)
+                                 set_student_batchnorm, smoothness_at_resolution, teacher_focal)
 from bss.train.loop import Runtime, file_sha256, make_optimizer, train
 from bss.train.supervised import FOCAL_KEY, supervised_loss
 
@@ -198,10 +199,14 @@ def test_bootstrap_student_moves_away_from_the_teacher_which_stays_frozen(chain)
         assert not same(*states(boot / student, frozen / teacher)), student
     record = json.loads((frozen / "teacher.json").read_text())
     assert record["source"]["seg"]["sha256"] == file_sha256(chain["models"] / "supervise_cs" / "seg.pt")
-    student, teacher = states(boot / "seg.pt", frozen / "teacher_seg.pt")
-    running = [k for k in teacher if k.endswith(("running_mean", "running_var"))]
-    assert running and all(torch.equal(student[k], teacher[k]) for k in running)  # BN statistics kept
+    # tiny's cs2cs re-estimates the BatchNorm statistics on the video once, then keeps them through training.
+    student = states(boot / "seg.pt")[0]
+    adapted = to_device(load_model(frozen / "teacher_seg.pt", "adapnet")[0], "cpu").eval()
+    reestimate_batchnorm(adapted, snippet_frame_batches(chain["data"]), "cpu")
+    running = {k: v for k, v in adapted.state_dict().items() if k.endswith(("running_mean", "running_var"))}
+    assert running and all(torch.equal(student[k], v) for k, v in running.items())
     config = json.loads((boot / "config.json").read_text())
+    assert TINY.resolved_bootstrap("cs2cs").batchnorm == "reestimate" and "re-estimated" in config["batchnorm"]
     scale = TINY.datasets["cs"].width / PAPER_WIDTH["cs"]  # L_sm's weight follows the width (768 px in the paper)
     assert config["smoothness_scale"] == pytest.approx(scale)
     expected = TINY.resolved_weights("cs2cs").as_dict()
@@ -219,6 +224,16 @@ def test_bootstrap_student_moves_away_from_the_teacher_which_stays_frozen(chain)
     snippets_fx = PreparedSplit(chain["data"], "snippets").focal_lengths()
     assert teacher_focal(student_meta, boot / "depth.pt") == pytest.approx(statistics.median(snippets_fx.tolist()))
     assert snippets_fx.min() > 0
+
+
+@pytest.mark.parametrize("mode, moves", [("frozen", False), ("reestimate", False), ("batch", True)])
+def test_the_students_batchnorm_statistics_move_in_training_only_in_batch_mode(mode, moves):
+    net = nn.Sequential(nn.Conv2d(3, 4, 3), nn.BatchNorm2d(4)).train()
+    before = net[1].running_mean.clone()
+    set_student_batchnorm(net, mode)
+    net(torch.rand(2, 3, 8, 8) + 1.0)
+    assert net.training and (not torch.equal(before, net[1].running_mean)) == moves
+    assert net[1].momentum == (bootstrap_module.BATCH_STATISTICS_MOMENTUM if moves else 0.1)
 
 
 def test_the_teacher_is_seen_through_the_snippets_camera(tiny_data, tmp_path):

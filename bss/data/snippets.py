@@ -32,7 +32,7 @@ import signal
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Callable, Iterator, Sequence
 
 import cv2
 import h5py
@@ -506,3 +506,20 @@ class SnippetDataset(Dataset):
         if s.poses is not None:
             out["poses"] = torch.from_numpy(np.asarray(s.poses, np.float32))
         return out
+
+
+# Snippets whose frames a re-estimate of BatchNorm statistics averages over (bootstrap.batchnorm `reestimate` and
+# the evaluation's supervised-with-the-video's-statistics baseline): evenly spaced over the split.
+STATISTICS_SNIPPETS = 200
+
+
+def snippet_frame_batches(data_dir, snippets: int = STATISTICS_SNIPPETS, batch_frames: int = 24
+                          ) -> Iterator[torch.Tensor]:
+    """Batches (<= batch_frames, 3, H, W) in [0, 1] of every frame of `snippets` evenly spaced, unaugmented
+    snippets of `data_dir`'s "snippets" split (all of them where it holds fewer)."""
+    data = SnippetDataset(data_dir, "snippets")
+    picks = np.unique(np.linspace(0, len(data) - 1, min(snippets, len(data))).round().astype(int))
+    frames = [data[int(i)]["images"] for i in picks]  # each (T, 3, H, W)
+    per_batch = max(1, batch_frames // frames[0].shape[0])
+    for start in range(0, len(frames), per_batch):
+        yield torch.cat(frames[start:start + per_batch])

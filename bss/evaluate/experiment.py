@@ -22,7 +22,7 @@ from torch import nn
 
 from bss.config import EvalConfig
 from bss.data.classes import CLASSES
-from bss.data.snippets import PreparedSplit, read_manifest
+from bss.data.snippets import PreparedSplit, read_manifest, snippet_frame_batches
 from bss.evaluate import class_slug
 from bss.evaluate import consistency
 from bss.evaluate import depth as depth_eval
@@ -31,7 +31,7 @@ from bss.evaluate.baselines import ConstantDepth, ConstantVelocity, ZeroMotion
 from bss.evaluate.segmentation import SegmentationMeter, eval_spec, iou_from_confusion, pair_counts
 from bss.geometry import pose_vec2mat
 from bss.io import read_json, write_text_atomic
-from bss.nets import load_model, to_device
+from bss.nets import load_model, reestimate_batchnorm, to_device
 from bss.report import figures
 
 # Inference batch; results do not depend on it (eval mode: BatchNorm uses its running statistics).
@@ -40,6 +40,9 @@ ODOMETRY_SPLITS = {"09": "odom_09", "10": "odom_10"}
 PROBE_SPLIT = "probe"  # labelled snippets of the consistency diagnostic (bss.data.sources)
 CLEAN_PROBE_SPLIT = "probe_clean"  # the same snippets through a perfect camera (worlds with a camera)
 MODEL_NAMES = {"sup": "supervised", "boot": "bootstrapped", "self": "self-supervised only"}
+# The segmentation baseline beside an adapted student: the supervised net, its BatchNorm statistics re-estimated on
+# the video's frames (AdaBN; metric adabn_miou; bss.nets.reestimate_batchnorm).
+VIDEO_STATISTICS = "adabn"
 # Baselines need no checkpoint, so they are scored on every split the networks are; info.json says what each is.
 DEPTH_BASELINES = {"const": "constant depth: the same depth at every pixel, which the per-image median scaling "
                             "turns into every pixel at that image's median ground-truth depth"}
@@ -140,6 +143,8 @@ def evaluate_segmentation(s: Setting, folders: Mapping[str, Path | None]) -> Sec
     """Tables I, II: class IoU of sup and boot on split "test"; confusion matrices; the qualitative grid."""
     section = Section(info={})
     models, metas = section.load({"sup": folders["sup"], "boot": folders["boot"]}, "seg.pt", "adapnet", s.device)
+    if "snippets" in s.sizes:  # the trivial baseline of an adapted student: the teacher with the video's statistics
+        models[VIDEO_STATISTICS] = _with_video_statistics(s, Path(folders["sup"]) / "seg.pt")
     expected = len(CLASSES[s.supervised])
     for name, meta in metas.items():
         if meta["cfg"]["num_classes"] != expected:
@@ -158,6 +163,8 @@ def evaluate_segmentation(s: Setting, folders: Mapping[str, Path | None]) -> Sec
         result = meter.result()
         if not np.isnan(result.miou):
             section.metrics[f"{name}_miou"] = result.miou
+        if name == VIDEO_STATISTICS:  # a baseline: its mean IoU only
+            continue
         section.metrics.update({f"{name}_iou_{class_slug(c)}": v for c, v in result.per_class().items()})
         section.info["skipped_classes"][name] = result.skipped
         _write_confusion(s.out_dir / f"confusion_{name}.csv", meter)
@@ -364,6 +371,15 @@ def _batches(split: PreparedSplit):
 def _figure_indices(n: int, k: int) -> set[int]:
     """k evenly spaced test indices: the figures show typical images, not ones picked for improvement."""
     return set(np.linspace(0, n - 1, min(k, n)).round().astype(int).tolist()) if n else set()
+
+
+def _with_video_statistics(s: Setting, path: Path) -> nn.Module:
+    """The supervised AdapNet++ at `path` with its BatchNorm statistics re-estimated on the frames of the test
+    dataset's snippets (the experiments' video), as `bootstrap.batchnorm: reestimate` starts its student."""
+    with torch.inference_mode(False):  # running statistics made here are updated in place
+        model = to_device(load_model(path, arch="adapnet", map_location="cpu")[0], s.device).eval()
+        reestimate_batchnorm(model, snippet_frame_batches(s.data_dir), s.device)
+    return model
 
 
 def _predict_segmentation(s: Setting, models: dict[str, nn.Module], spec, fig_indices: set[int]):

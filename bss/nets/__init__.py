@@ -13,7 +13,7 @@ from __future__ import annotations
 import inspect
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterable
 
 import torch
 from torch import nn
@@ -25,7 +25,7 @@ from bss.nets.dispnet import DepthOutput, DispNet
 from bss.nets.posenet import PoseNet
 
 __all__ = ["AdapNetPP", "CheckpointError", "DepthOutput", "DispNet", "PoseNet", "build_model", "init_from_resnet",
-           "load_model", "preferred_memory_format", "save_model", "to_device"]
+           "load_model", "preferred_memory_format", "reestimate_batchnorm", "save_model", "to_device"]
 
 ARCHS: dict[str, type[nn.Module]] = {"dispnet": DispNet, "posenet": PoseNet, "adapnet": AdapNetPP}
 # Each network's params (models.<arch> in params.yaml); its constructor takes its defaults from there.
@@ -228,3 +228,21 @@ def init_from_resnet(model: nn.Module, path: str | os.PathLike) -> list[str]:
         return _init_dispnet(model, _read_resnet(path), path)
     raise ValueError(f"init_from_resnet: no ResNet-50 tensor fits a {type(model).__name__} "
                      f"(only AdapNetPP and DispNet)")
+
+
+def reestimate_batchnorm(net: nn.Module, batches: Iterable[torch.Tensor], device: torch.device | str) -> None:
+    """AdaBN (Li et al. 2016): every BatchNorm layer's running mean and variance become the cumulative
+    statistics of `net`'s activations over `batches` ((B, 3, H, W) images); no weight changes. Leaves the
+    BatchNorm layers in eval mode with their momentum restored; the rest of `net` keeps its mode."""
+    layers = [m for m in net.modules() if isinstance(m, nn.modules.batchnorm._BatchNorm)]
+    momenta = [m.momentum for m in layers]
+    for m in layers:
+        m.reset_running_stats()
+        m.momentum = None  # torch's cumulative average
+        m.train()
+    with torch.no_grad():
+        for images in batches:
+            net(images.to(device))
+    for m, momentum in zip(layers, momenta):
+        m.momentum = momentum
+        m.eval()

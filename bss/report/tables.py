@@ -310,9 +310,41 @@ def snippet_motion_table(reports: dict) -> Table | None:
                  "not in the paper)", pd.DataFrame(csv_rows), _markdown(pd.DataFrame(md_rows)), notes)
 
 
+def adaptation_table(reports: dict) -> Table | None:
+    """Diagnostic (not in the paper): how much of the bootstrapped mean IoU the video's BatchNorm statistics alone
+    give (the supervised net with them, AdaBN: bss.evaluate.experiment.VIDEO_STATISTICS); None when no
+    experiment has that baseline."""
+    exps = [e for e in sorted(reports) if "adabn_miou" in reports[e]["metrics"]]
+    if not exps:
+        return None
+    csv_rows, md_rows = [], []
+    for exp in exps:
+        metrics = reports[exp]["metrics"]
+        sup, adabn, boot = (metrics.get(f"{m}_miou") for m in ("sup", "adabn", "boot"))
+        mode = reports[exp]["info"].get("training", {}).get("boot", {}).get("schedule", {}).get("batchnorm")
+        head = {"Experiment": exp, "Student BatchNorm": mode or MISSING}
+        values = {"Sup.": (sup, False), "AdaBN": (adabn, False), "Boot.": (boot, False),
+                  "AdaBN - Sup.": (_diff(adabn, sup), True), "Boot. - Sup.": (_diff(boot, sup), True),
+                  "Boot. - AdaBN": (_diff(boot, adabn), True)}
+        csv_rows.append({**head, **{h: _num(v, 2) for h, (v, _) in values.items()}})
+        md_rows.append({**head, **{h: _fmt(_num(v, 2), 2, signed) for h, (v, signed) in values.items()}})
+    notes = [f"ours — {describe_data(e, reports[e]['info'])}" for e in exps] + [
+        "mean IoU (%) on the test split: Sup., the supervised net (the teacher); AdaBN, the same weights with every "
+        "BatchNorm layer's statistics re-estimated on the frames of evenly spaced video snippets (no training; "
+        "what `bootstrap.batchnorm: reestimate` starts teacher and student from); Boot., the bootstrapped student",
+        "Boot. - AdaBN is what stage 2's training adds beyond the video's statistics"]
+    return Table("adaptation", "Diagnostic — the video's BatchNorm statistics and the bootstrapped gain (not in the "
+                 "paper)", pd.DataFrame(csv_rows), _markdown(pd.DataFrame(md_rows)), notes)
+
+
+def _diff(a, b):
+    return None if a is None or b is None else a - b
+
+
 def build_tables(reports: dict) -> list[Table]:
     """All four tables from loaded reports (see load_reports), and the diagnostics where evaluated."""
-    diagnostics = [t for t in (snippet_motion_table(reports), consistency_table(reports)) if t is not None]
+    diagnostics = [t for t in (adaptation_table(reports), snippet_motion_table(reports), consistency_table(reports))
+                   if t is not None]
     return [table1(reports), table2(reports), table3(reports), table4(reports)] + diagnostics
 
 

@@ -29,11 +29,12 @@ import numpy as np
 import torch
 from torch import nn
 
-from bss.config import BootstrapConfig, LossWeights, ModelsConfig, NetConfig, PoseScheduleConfig, ScheduleConfig
-from bss.data.snippets import MANIFEST, FrameMaps, PreparedSplit, SnippetDataset, read_manifest
+from bss.config import BATCHNORM_MODES, BootstrapConfig, LossWeights, ModelsConfig, NetConfig, PoseScheduleConfig, ScheduleConfig
+from bss.data.snippets import (MANIFEST, STATISTICS_SNIPPETS, FrameMaps, PreparedSplit, SnippetDataset, read_manifest,
+                               snippet_frame_batches)
 from bss.fused_losses import pixel_loss_path
 from bss.losses import SnippetTerms, snippet_loss, view_synthesis_terms
-from bss.nets import build_model, load_model, save_model, to_device
+from bss.nets import build_model, load_model, reestimate_batchnorm, save_model, to_device
 from bss.train.supervised import FOCAL_KEY
 from bss.train.loop import (TrainResult, close_runtime, config_fingerprint, file_record, file_sha256, finish_state,
                             init_runtime, run_record, state_dir_for, train, write_json)
@@ -241,16 +242,18 @@ def freeze_batchnorm_statistics(net: nn.Module) -> None:
 
 
 def set_student_batchnorm(net: nn.Module, mode: str) -> None:
-    """The student's BatchNorm for `bootstrap.batchnorm`: `frozen` (:func:`freeze_batchnorm_statistics`) or
+    """The student's BatchNorm for `bootstrap.batchnorm` before the joint phase: `frozen` and `reestimate`
+    (:func:`freeze_batchnorm_statistics`; for `reestimate` the caller first re-estimates them on the video,
+    `bss.nets.reestimate_batchnorm`) or
     `batch`: training mode, each step normalising with its batch's statistics (all frames of the batch's
     snippets, on each process its own batch; DDP's broadcast_buffers keeps rank 0's running averages on
     every rank) while the running averages move at BATCH_STATISTICS_MOMENTUM toward the video's statistics;
     evaluation and the saved checkpoint use those averages. The prior losses then start above 0."""
-    if mode == "frozen":
+    if mode not in BATCHNORM_MODES:
+        raise ValueError(f"batchnorm: expected one of {list(BATCHNORM_MODES)}, got {mode!r}")
+    if mode in ("frozen", "reestimate"):
         freeze_batchnorm_statistics(net)
         return
-    if mode != "batch":
-        raise ValueError(f"batchnorm: expected 'frozen' or 'batch', got {mode!r}")
     for module in net.modules():
         if isinstance(module, nn.modules.batchnorm._BatchNorm):
             module.train()
@@ -355,6 +358,10 @@ def run_bootstrap(*, exp: str, data_dir: str | Path, init_dir: str | Path, teach
     weights, smoothness_scale = smoothness_at_resolution(weights, data_dir)
     runtime = init_runtime(device, precision)
     try:
+        if schedule.batchnorm == "reestimate":  # teacher and student alike: the priors start at 0
+            for net in (teacher_seg, seg):
+                to_device(net, runtime.device)
+                reestimate_batchnorm(net, snippet_frame_batches(data_dir), runtime.device)
         torch.manual_seed(seed)
         pose = build_model("posenet", **pose_cfg)
         to_device(teacher_depth, runtime.device)
@@ -368,7 +375,10 @@ def run_bootstrap(*, exp: str, data_dir: str | Path, init_dir: str | Path, teach
             "batchnorm": {"frozen": "student normalises with the supervised running statistics; affine parameters "
                                     "train",
                           "batch": f"student normalises with each batch's statistics; running averages at momentum "
-                                   f"{BATCH_STATISTICS_MOMENTUM} for evaluation; affine parameters train"
+                                   f"{BATCH_STATISTICS_MOMENTUM} for evaluation; affine parameters train",
+                          "reestimate": f"student's running statistics re-estimated on the frames of "
+                                        f"{STATISTICS_SNIPPETS} evenly spaced snippets before the joint phase "
+                                        f"(AdaBN), then frozen; affine parameters train",
                           }[schedule.batchnorm],
             "smoothness_scale": smoothness_scale,
             "consistency_losses_at": "input resolution",
