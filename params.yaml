@@ -67,8 +67,10 @@ models:            # width: channel multiplier, 1.0 is the published architectur
   # schedule; this short one must reach metric motion (~1 m per frame outdoors) early in the pose warm-up.
   posenet: {width: 0.25, output_scale: 5.0}
   # dropout: drop probability on AdapNet++'s res5c residual branch in stage 1 (stage 2 turns it off, paper §III-C);
-  # init: as dispnet's, for AdapNet++'s whole ResNet-50 backbone (needs width 1.0).
-  adapnet: {width: 0.125, dropout: 0.5, init: null}
+  # init: as dispnet's, for AdapNet++'s whole ResNet-50 backbone (needs width 1.0). variant: torchvision (the
+  # topology a torchvision ResNet-50 maps onto) or public (DeepSceneSeg/AdapNet-pp's own, onto which its TensorFlow
+  # checkpoints map; width 1.0 only).
+  adapnet: {width: 0.125, dropout: 0.5, init: null, variant: torchvision}
 
 supervise:         # stage 1: depth (L1 on inverse depth) + segmentation (cross-entropy), labeled frames
   steps: 600            # optimiser steps

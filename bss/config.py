@@ -35,6 +35,7 @@ SOURCES = ("synthetic", "kitti_raw", "cityscapes", "scannet", "sunrgbd")
 DEVICES = ("auto", "cpu", "cuda")
 PRECISIONS = ("auto", "fp32", "bf16")  # of the training steps; evaluation is always fp32
 BATCHNORM_MODES = ("frozen", "batch")  # the bootstrapped student's BatchNorm (bss.train.bootstrap)
+ADAPNET_VARIANTS = ("torchvision", "public")  # models.adapnet.variant (bss.nets.ADAPNET_CLASSES)
 
 
 # Which params a stage really reads, so a test can hold it to what dvc.yaml declares (DVC reruns a stage only
@@ -233,6 +234,9 @@ class PoseNetConfig(_Node):
 @dataclass(frozen=True, kw_only=True)
 class AdapNetConfig(_Node):
     width: float = param("channel multiplier; 1.0 = the published AdapNet++", positive, default=1.0)
+    # public: DeepSceneSeg/AdapNet-pp's topology, onto which its TensorFlow checkpoints map; width 1.0 only.
+    variant: str = param("torchvision or public: which AdapNet++ topology (bss.nets.adapnet, adapnet_public)",
+                         one_of(ADAPNET_VARIANTS), default="torchvision")
     # The public AdapNet++ code uses 0.7.
     dropout: float = param("drop probability on res5c's residual branch in stage 1", probability, default=0.5)
     init: str | None = param("local torchvision-format ResNet-50 state dict to start the backbone from, or null",

@@ -63,7 +63,8 @@ datasets:
 models:
   dispnet: {width: 1.0, init: null}
   posenet: {width: 1.0, output_scale: 0.01}   # SfMLearner's output scale
-  adapnet: {width: 1.0, dropout: 0.5, init: null}   # set init to a local ResNet-50 .pth (ImageNet) as the paper
+  # adapnet: set init to a local ResNet-50 .pth (ImageNet) as the paper
+  adapnet: {width: 1.0, dropout: 0.5, init: null, variant: torchvision}
 
 supervise:
   steps: 150000

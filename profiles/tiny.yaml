@@ -53,7 +53,7 @@ models:            # width multipliers: 1.0 is the published architecture (READM
   # (the default trains from scratch; nothing is ever downloaded).
   dispnet: {width: 0.125, init: null}
   posenet: {width: 0.125, output_scale: 0.1}
-  adapnet: {width: 0.0625, dropout: 0.5, init: null}
+  adapnet: {width: 0.0625, dropout: 0.5, init: null, variant: torchvision}
 
 supervise:         # stage 1: depth (L1 on inverse depth) + segmentation (cross-entropy), labeled frames
   steps: 4

@@ -185,7 +185,8 @@ def test_load_keeps_saved_cfg_but_takes_dropout(tmp_path):
     path = tmp_path / "seg.pt"
     save_model(path, AdapNetPP(4, 0.0625, dropout=0.5), "adapnet", {"num_classes": 4, "width": 0.0625})
     model, meta = load_model(path, cfg={"num_classes": 4, "width": 0.0625, "dropout": 0.0, "init": "x.pth"})
-    assert model.dropout == 0.0 and meta["cfg"] == {"num_classes": 4, "width": 0.0625, "dropout": 0.0}
+    assert model.dropout == 0.0 and meta["cfg"] == {"num_classes": 4, "width": 0.0625, "dropout": 0.0,
+                                                    "variant": "torchvision"}
 
 
 def test_load_mismatch_errors(tmp_path):

@@ -1,7 +1,8 @@
 """The three networks of paper §III-A, built, saved and loaded by name.
 
 arch "dispnet" -> DispNet(width), "posenet" -> PoseNet(width, num_source, output_scale), "adapnet" ->
-AdapNetPP(num_classes, width, dropout); the params among these default as bss.config's DispNetConfig, PoseNetConfig
+AdapNetPP(num_classes, width, dropout) or, with variant "public", AdapNetPPPublic (the public TensorFlow code's
+topology, bss.nets.adapnet_public); the params among these default as bss.config's DispNetConfig, PoseNetConfig
 and AdapNetConfig say. Width rule for every layer: channels = max(4, floor(c * width + 0.5)); the 1- and C-channel
 output heads are never scaled. Checkpoints are {"arch", "cfg", "state_dict", "extra"} files read with
 `torch.load(weights_only=True)`. Every network returns float32, also under bf16 autocast (the training's
@@ -13,27 +14,43 @@ from __future__ import annotations
 import inspect
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import torch
 from torch import nn
 
-from bss.config import AdapNetConfig, DispNetConfig, PoseNetConfig, param_fields
+from bss.config import ADAPNET_VARIANTS, AdapNetConfig, DispNetConfig, PoseNetConfig, param_fields
 from bss.io import atomic_write
 from bss.nets.adapnet import AdapNetPP
+from bss.nets.adapnet_public import AdapNetPPPublic
 from bss.nets.dispnet import DepthOutput, DispNet
 from bss.nets.posenet import PoseNet
 
-__all__ = ["AdapNetPP", "CheckpointError", "DepthOutput", "DispNet", "PoseNet", "build_model", "init_from_resnet",
-           "load_model", "preferred_memory_format", "save_model", "to_device"]
+__all__ = ["AdapNetPP", "AdapNetPPPublic", "CheckpointError", "DepthOutput", "DispNet", "PoseNet", "build_model",
+           "init_from_resnet", "load_model", "preferred_memory_format", "save_model", "to_device"]
 
-ARCHS: dict[str, type[nn.Module]] = {"dispnet": DispNet, "posenet": PoseNet, "adapnet": AdapNetPP}
+ADAPNET_CLASSES: dict[str, type[nn.Module]] = {"torchvision": AdapNetPP, "public": AdapNetPPPublic}
+assert tuple(ADAPNET_CLASSES) == ADAPNET_VARIANTS, "bss.config.ADAPNET_VARIANTS names the AdapNet++ classes"
+
+
+def build_adapnet(num_classes: int, width: float = AdapNetConfig.width, dropout: float = AdapNetConfig.dropout,
+                  variant: str = AdapNetConfig.variant) -> nn.Module:
+    """AdapNet++ of `variant` (ADAPNET_CLASSES) with the other arguments."""
+    if variant not in ADAPNET_CLASSES:
+        raise ValueError(f"variant: expected one of {list(ADAPNET_CLASSES)}, got {variant!r}")
+    return ADAPNET_CLASSES[variant](num_classes, width, dropout)
+
+
+# What builds each arch from its config keys, and the classes it builds.
+ARCHS: dict[str, Callable[..., nn.Module]] = {"dispnet": DispNet, "posenet": PoseNet, "adapnet": build_adapnet}
+MODEL_TYPES: dict[str, tuple[type[nn.Module], ...]] = {"dispnet": (DispNet,), "posenet": (PoseNet,),
+                                                       "adapnet": tuple(ADAPNET_CLASSES.values())}
 # Each network's params (models.<arch> in params.yaml); its constructor takes its defaults from there.
 CONFIGS = {"dispnet": DispNetConfig, "posenet": PoseNetConfig, "adapnet": AdapNetConfig}
 # Constructor keys that change the tensors' shapes (or, for output_scale, their meaning): a checkpoint must
 # agree with the caller on these.
 STRUCTURAL = {"dispnet": ("width",), "posenet": ("width", "num_source", "output_scale"),
-              "adapnet": ("num_classes", "width")}
+              "adapnet": ("num_classes", "width", "variant")}
 # Constructor keys and defaults, read off the constructors: the params (but init, which is not the network's)
 # and the keys the data fixes (adapnet's num_classes, posenet's num_source).
 OPTIONS = {arch: tuple(inspect.signature(cls).parameters) for arch, cls in ARCHS.items()}
@@ -96,8 +113,9 @@ def save_model(path: str | os.PathLike, model: nn.Module, arch: str, cfg: dict, 
     """
     _check_arch(arch)
     model = getattr(model, "module", model)  # a DistributedDataParallel wrapper saves its inner model
-    if not isinstance(model, ARCHS[arch]):
-        raise ValueError(f"save_model: arch {arch!r} expects a {ARCHS[arch].__name__}, got {type(model).__name__}")
+    if not isinstance(model, MODEL_TYPES[arch]):
+        expected = " or ".join(t.__name__ for t in MODEL_TYPES[arch])
+        raise ValueError(f"save_model: arch {arch!r} expects a {expected}, got {type(model).__name__}")
     cfg = _full_cfg(arch, dict(cfg))
     diff = [f"{k}={cfg.get(k)} (model: {getattr(model, k)})" for k in STRUCTURAL[arch]
             if cfg.get(k) != getattr(model, k)]
@@ -136,9 +154,10 @@ def load_model(path: str | os.PathLike, arch: str | None = None, cfg: dict | Non
     if not isinstance(blob, dict) or not {"arch", "cfg", "state_dict"} <= set(blob):
         found = sorted(blob) if isinstance(blob, dict) else type(blob).__name__
         raise CheckpointError(f"{path}: not a bss checkpoint (expected keys arch, cfg, state_dict; found {found})")
-    saved_arch, saved_cfg = blob["arch"], dict(blob["cfg"])
+    saved_arch = blob["arch"]
     if saved_arch not in ARCHS:
         raise CheckpointError(f"{path}: holds unknown arch {saved_arch!r}")
+    saved_cfg = _full_cfg(saved_arch, dict(blob["cfg"]))  # a key it predates holds its default (adapnet's variant)
     if arch is not None and arch != saved_arch:
         raise CheckpointError(f"{path}: holds arch {saved_arch!r} (cfg {saved_cfg}), expected arch {arch!r}"
                               + (f" (cfg {cfg})" if cfg else ""))
@@ -226,5 +245,9 @@ def init_from_resnet(model: nn.Module, path: str | os.PathLike) -> list[str]:
         return _init_adapnet(model, _read_resnet(path), path)
     if isinstance(model, DispNet):
         return _init_dispnet(model, _read_resnet(path), path)
+    if isinstance(model, AdapNetPPPublic):
+        raise ValueError("init_from_resnet: the public AdapNet++ variant has pre-activation units that no "
+                         "torchvision ResNet-50 maps onto; it loads the public TensorFlow checkpoints "
+                         "(bss.nets.adapnet_public_variables.load_public_variables)")
     raise ValueError(f"init_from_resnet: no ResNet-50 tensor fits a {type(model).__name__} "
                      f"(only AdapNetPP and DispNet)")

@@ -18,6 +18,9 @@ And one for robustness: the image-pooling branch has a biased 1x1 conv without B
 a pooled (B, C, 1, 1) map fails in training on one image per process (e.g. DDP with a small global batch).
 Parameters at width 1, 11 classes: 30,156,728 = 30.2M (the AdapNet++ paper: 30.2M); ResNet-50 without fc
 is 23,508,032 of them.
+This is the `torchvision` variant (models.adapnet.variant); bss.nets.adapnet_public has the `public` one, the
+public code's own topology, which shares this module's eASPP (with its pooling BatchNorm) and decoder
+(`AdapNetDecoder`).
 """
 from __future__ import annotations
 
@@ -144,15 +147,23 @@ def _upconv_bn(cin: int, cout: int, factor: int) -> ConvBN:
 
 
 class EASPP(nn.Module):
-    """Efficient atrous spatial pyramid pooling of AdapNet++: (B, cin, h, w) -> (B, out, h, w)."""
+    """Efficient atrous spatial pyramid pooling of AdapNet++: (B, cin, h, w) -> (B, out, h, w).
 
-    def __init__(self, cin: int, out: int, mid: int, rates: tuple[int, ...] = ASPP_RATES):
+    pool_batchnorm: the image-pooling branch as the public code has it, a bias-free 1x1 conv + BatchNorm + ReLU
+    (the public variant); False: a biased 1x1 conv + ReLU (the torchvision variant, see the module docstring).
+    """
+
+    def __init__(self, cin: int, out: int, mid: int, rates: tuple[int, ...] = ASPP_RATES,
+                 pool_batchnorm: bool = False):
         super().__init__()
         self.branch1x1 = _conv_bn(cin, out)
         self.cascades = nn.ModuleList(
             nn.Sequential(_conv_bn(cin, mid), _conv_bn(mid, mid, 3, r), _conv_bn(mid, mid, 3, r), _conv_bn(mid, out))
             for r in rates)
-        self.pool = nn.Sequential(nn.Conv2d(cin, out, 1), nn.ReLU(inplace=True))  # no BN: see module docstring
+        if pool_batchnorm:
+            self.pool = _conv_bn(cin, out)
+        else:  # no BN: see the module docstring
+            self.pool = nn.Sequential(nn.Conv2d(cin, out, 1), nn.ReLU(inplace=True))
         self.fuse = _conv_bn(out * (len(rates) + 2), out, relu=False)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -161,8 +172,56 @@ class EASPP(nn.Module):
         return self.fuse(torch.cat(parts, 1))
 
 
-class AdapNetPP(nn.Module):
-    """AdapNet++ semantic segmentation with its two auxiliary outputs (paper §III-A/B).
+def check_adapnet_args(num_classes: int, width: float, dropout: float) -> None:
+    """Raise ValueError naming the first of AdapNet++'s constructor arguments that is out of range."""
+    if num_classes < 1:
+        raise ValueError(f"num_classes: expected >= 1, got {num_classes}")
+    if width <= 0:
+        raise ValueError(f"width: expected a positive multiplier, got {width}")
+    if not 0 <= dropout < 1:
+        raise ValueError(f"dropout: expected a probability in [0, 1), got {dropout}")
+
+
+class AdapNetDecoder(nn.Module):
+    """eASPP, decoder and auxiliary heads of AdapNet++, the same in both variants; a subclass builds the encoder.
+
+    `_add_decoder` registers the modules on the network itself (state-dict keys aspp.*, skip_res3.*, ...);
+    `_decode(res2, res3, res5)` runs them: res2 (B, c2, H/4, W/4), res3 (B, c3, H/8, W/8), res5 (B, c5, H/16,
+    W/16) -> [(B, K, H, W), (B, K, H/4, W/4), (B, K, H/8, W/8)] logits over the K outputs it was built with.
+    """
+
+    def _add_decoder(self, res2_channels: int, res3_channels: int, res5_channels: int, outputs: int,
+                     width: float, pool_batchnorm: bool) -> None:
+        ch = lambda c: scale_channels(c, width)  # noqa: E731
+        dec, skip = ch(256), ch(24)
+        self.aspp = EASPP(res5_channels, dec, ch(64), pool_batchnorm=pool_batchnorm)
+        self.skip_res3 = _conv_bn(res3_channels, skip, relu=False)
+        self.skip_res2 = _conv_bn(res2_channels, skip, relu=False)
+        self.up1 = _upconv_bn(dec, dec, 2)
+        self.refine1 = nn.Sequential(_conv_bn(dec + skip, dec, 3), _conv_bn(dec, dec, 3))
+        self.up2 = _upconv_bn(dec, dec, 2)
+        self.refine2 = nn.Sequential(_conv_bn(dec + skip, dec, 3), _conv_bn(dec, dec, 3), _conv_bn(dec, outputs))
+        self.up3 = _upconv_bn(outputs, outputs, 4)
+        self.aux_quarter = _conv_bn(dec, outputs, relu=False)
+        self.aux_eighth = _conv_bn(dec, outputs, relu=False)
+
+    def _decode(self, res2: torch.Tensor, res3: torch.Tensor, res5: torch.Tensor) -> list[torch.Tensor]:
+        y = self.aspp(res5)  # (B, 256w, H/16, W/16)
+        up1 = self.up1(y)  # (B, 256w, H/8, W/8)
+        y = self.refine1(torch.cat([up1, self.skip_res3(res3)], 1))
+        up2 = self.up2(y)  # (B, 256w, H/4, W/4)
+        y = self.refine2(torch.cat([up2, self.skip_res2(res2)], 1))  # (B, K, H/4, W/4)
+        return [self.up3(y), self.aux_quarter(up2), self.aux_eighth(up1)]
+
+
+def as_output(logits: torch.Tensor) -> torch.Tensor:
+    """Logits as the losses expect them: contiguous whatever the weights' memory format (bss.nets.to_device),
+    float32 under bf16 autocast too (bss.nets)."""
+    return logits.float().contiguous()
+
+
+class AdapNetPP(AdapNetDecoder):
+    """AdapNet++ semantic segmentation with its two auxiliary outputs (paper §III-A/B), the torchvision variant.
 
     Args:
         num_classes: C, the number of output classes.
@@ -174,15 +233,12 @@ class AdapNetPP(nn.Module):
         [(B, C, H, W), (B, C, H/4, W/4), (B, C, H/8, W/8)]; weights for their losses: `LOSS_WEIGHTS`.
     """
 
+    variant = "torchvision"
+
     def __init__(self, num_classes: int, width: float = AdapNetConfig.width,
                  dropout: float = AdapNetConfig.dropout):
         super().__init__()
-        if num_classes < 1:
-            raise ValueError(f"num_classes: expected >= 1, got {num_classes}")
-        if width <= 0:
-            raise ValueError(f"width: expected a positive multiplier, got {width}")
-        if not 0 <= dropout < 1:
-            raise ValueError(f"dropout: expected a probability in [0, 1), got {dropout}")
+        check_adapnet_args(num_classes, width, dropout)
         self.num_classes, self.width, self.dropout = num_classes, width, dropout
         ch = lambda c: scale_channels(c, width)  # noqa: E731
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
@@ -202,17 +258,8 @@ class AdapNetPP(nn.Module):
                     dropout=dropout if (li, u) == (4, 2) else None))
                 cin = ch(planes) * EXPANSION
             self.add_module(f"layer{li}", nn.Sequential(*units))
-        dec, skip = ch(256), ch(24)
-        self.aspp = EASPP(cin, dec, ch(64))
-        self.skip_res3 = _conv_bn(ch(PLANES[1]) * EXPANSION, skip, relu=False)
-        self.skip_res2 = _conv_bn(ch(PLANES[0]) * EXPANSION, skip, relu=False)
-        self.up1 = _upconv_bn(dec, dec, 2)
-        self.refine1 = nn.Sequential(_conv_bn(dec + skip, dec, 3), _conv_bn(dec, dec, 3))
-        self.up2 = _upconv_bn(dec, dec, 2)
-        self.refine2 = nn.Sequential(_conv_bn(dec + skip, dec, 3), _conv_bn(dec, dec, 3), _conv_bn(dec, num_classes))
-        self.up3 = _upconv_bn(num_classes, num_classes, 4)
-        self.aux_quarter = _conv_bn(dec, num_classes, relu=False)
-        self.aux_eighth = _conv_bn(dec, num_classes, relu=False)
+        self._add_decoder(ch(PLANES[0]) * EXPANSION, ch(PLANES[1]) * EXPANSION, cin, num_classes, width,
+                          pool_batchnorm=False)
         for m in self.modules():
             if isinstance(m, (nn.Conv2d, nn.ConvTranspose2d)):
                 # He initialisation over the fan-in, as the public code's 'he' initializer.
@@ -232,11 +279,4 @@ class AdapNetPP(nn.Module):
         res2 = self.layer1(x)  # (B, 256w, H/4, W/4)
         res3 = self.layer2(res2)  # (B, 512w, H/8, W/8)
         res5 = self.layer4(self.layer3(res3))  # (B, 2048w, H/16, W/16)
-        y = self.aspp(res5)  # (B, 256w, H/16, W/16)
-        up1 = self.up1(y)  # (B, 256w, H/8, W/8)
-        y = self.refine1(torch.cat([up1, self.skip_res3(res3)], 1))
-        up2 = self.up2(y)  # (B, 256w, H/4, W/4)
-        y = self.refine2(torch.cat([up2, self.skip_res2(res2)], 1))  # (B, C, H/4, W/4)
-        # Contiguous whatever the weights' memory format (bss.nets.to_device): the losses expect NCHW; float32
-        # under bf16 autocast too (bss.nets).
-        return [z.float().contiguous() for z in (self.up3(y), self.aux_quarter(up2), self.aux_eighth(up1))]
+        return [as_output(z) for z in self._decode(res2, res3, res5)]

@@ -339,7 +339,8 @@ def run_bootstrap(*, exp: str, data_dir: str | Path, init_dir: str | Path, teach
     data_dir, init_dir, teacher_dir, out_dir = map(Path, (data_dir, init_dir, teacher_dir, out_dir))
     check_teacher_source(teacher_dir, init_dir)
     depth_cfg = {"width": models.dispnet.width}
-    seg_cfg = {"num_classes": num_classes, "width": models.adapnet.width, "dropout": models.adapnet.dropout}
+    seg_cfg = {"num_classes": num_classes, "width": models.adapnet.width, "dropout": models.adapnet.dropout,
+               "variant": models.adapnet.variant}
     pose_cfg = {"width": models.posenet.width, "output_scale": models.posenet.output_scale}
     depth, _ = load_model(init_dir / STUDENT_FILES["depth"], "dispnet", depth_cfg)
     seg, seg_meta = load_model(init_dir / STUDENT_FILES["seg"], "adapnet", seg_cfg)

@@ -121,7 +121,8 @@ def run(*, dataset: str, data_dir: str | Path, out_dir: str | Path, live_dir: st
     try:
         torch.manual_seed(seed)
         depth_cfg = {"width": dispnet.width}
-        seg_cfg = {"num_classes": len(classes), "width": adapnet.width, "dropout": adapnet.dropout}
+        seg_cfg = {"num_classes": len(classes), "width": adapnet.width, "dropout": adapnet.dropout,
+                   "variant": adapnet.variant}
         depth = build_model("dispnet", **depth_cfg, init=dispnet.init)
         seg = build_model("adapnet", **seg_cfg, init=adapnet.init)
         config = {
