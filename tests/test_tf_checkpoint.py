@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import bss.nets.tf_checkpoint as tfc
-from bss.nets.tf_checkpoint import TFCheckpointError, crc32c, read_checkpoint, write_checkpoint
+from bss.nets.tf_checkpoint import TFCheckpointError, checkpoint_files, crc32c, read_checkpoint, write_checkpoint
 
 
 def _tensors() -> dict[str, np.ndarray]:
@@ -196,6 +196,16 @@ def test_path_forms(tmp_path):
     state.write_text("garbage\n")
     with pytest.raises(TFCheckpointError, match=f"{_at(state)}: expected a line model_checkpoint_path"):
         read_checkpoint(tmp_path / "run")
+
+
+def test_checkpoint_files_are_the_index_and_its_data(tmp_path):
+    prefix = tmp_path / "run" / "model.ckpt-150000"
+    write_checkpoint(prefix, {"conv0/weights": np.ones((1, 1, 3, 2), np.float32)})
+    (tmp_path / "run" / "model.ckpt-150000.meta").write_bytes(b"graph")  # not read, not listed
+    expected = [tmp_path / "run" / f"model.ckpt-150000.{ext}" for ext in ("index", "data-00000-of-00001")]
+    assert checkpoint_files(tmp_path / "run") == checkpoint_files(prefix) == expected
+    with pytest.raises(TFCheckpointError, match="nope.index: no such file"):
+        checkpoint_files(tmp_path / "nope")
 
 
 # --- errors --------------------------------------------------------------------------------------------------

@@ -2,7 +2,8 @@
 
 Made for the public TensorFlow-1 AdapNet++ checkpoints (`conv0/weights`, `conv0/BatchNorm/moving_mean`, ...):
 `read_checkpoint(path)` gives {variable name: numpy array}; `write_checkpoint(prefix, tensors)` writes a
-bundle that TensorFlow reads (`tf.train.load_checkpoint`), for fixtures and round trips.
+bundle that TensorFlow reads (`tf.train.load_checkpoint`), for fixtures and round trips;
+`checkpoint_files(path)` lists the files that read_checkpoint reads.
 
 A bundle with prefix P (`.../model.ckpt-150000`) is two or more files:
 - `P.index`: a LevelDB table ("SSTable") mapping each variable name to a BundleEntryProto (dtype, shape, data
@@ -48,7 +49,7 @@ import numpy as np
 
 from bss.io import atomic_write, write_bytes_atomic
 
-__all__ = ["TFCheckpointError", "crc32c", "read_checkpoint", "write_checkpoint"]
+__all__ = ["TFCheckpointError", "checkpoint_files", "crc32c", "read_checkpoint", "write_checkpoint"]
 
 # DataType enum (tensorflow/core/framework/types.proto) -> numpy dtype of the stored bytes.
 DTYPES: dict[int, np.dtype] = {
@@ -638,10 +639,8 @@ def _checked_entries(index: Path, table: bytes) -> tuple[int, list[tuple[str, _E
     return num_shards, entries
 
 
-def read_checkpoint(path: str | os.PathLike) -> dict[str, np.ndarray]:
-    """All variables of a TF V2 checkpoint, {name: array} in key order; arrays have the stored shape and dtype
-    (strings: object arrays of bytes). `path`: the prefix (`.../model.ckpt-150000`), its `.index` (or a
-    `.data-*` shard), or a folder with a TF `checkpoint` file or exactly one `*.index`."""
+def _open_index(path: str | os.PathLike) -> tuple[Path, int, list[tuple[str, _Entry]]]:
+    """(prefix, num_shards, [(name, entry)]) of the checkpoint at `path` (as read_checkpoint takes it)."""
     prefix = _resolve_prefix(Path(path))
     index = _index_path(prefix)
     if not index.is_file():
@@ -649,6 +648,14 @@ def read_checkpoint(path: str | os.PathLike) -> dict[str, np.ndarray]:
         raise TFCheckpointError(f"{index}: no such file; expected a TensorFlow V2 checkpoint (<prefix>.index + "
                                 f"<prefix>.data-*-of-*){hint}")
     num_shards, entries = _checked_entries(index, index.read_bytes())
+    return prefix, num_shards, entries
+
+
+def read_checkpoint(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """All variables of a TF V2 checkpoint, {name: array} in key order; arrays have the stored shape and dtype
+    (strings: object arrays of bytes). `path`: the prefix (`.../model.ckpt-150000`), its `.index` (or a
+    `.data-*` shard), or a folder with a TF `checkpoint` file or exactly one `*.index`."""
+    prefix, num_shards, entries = _open_index(path)
     tensors: dict[str, np.ndarray] = {}
     for shard in range(num_shards):
         data_path = _data_path(prefix, shard, num_shards)
@@ -657,10 +664,18 @@ def read_checkpoint(path: str | os.PathLike) -> dict[str, np.ndarray]:
             continue
         if not data_path.is_file():
             raise TFCheckpointError(f"{data_path}: no such file; expected data shard {shard} of {num_shards} "
-                                    f"of the checkpoint {index}")
+                                    f"of the checkpoint {_index_path(prefix)}")
         with open(data_path, "rb") as data:
             tensors.update(_read_tensors(data, data_path, in_shard))
     return {name: tensors[name] for name, _ in entries}
+
+
+def checkpoint_files(path: str | os.PathLike) -> list[Path]:
+    """The files read_checkpoint(path) reads: the `.index`, then each data shard that holds a variable (e.g. to
+    record their sha256 beside what was made from them)."""
+    prefix, num_shards, entries = _open_index(path)
+    shards = sorted({entry.shard_id for _, entry in entries})
+    return [_index_path(prefix)] + [_data_path(prefix, shard, num_shards) for shard in shards]
 
 
 def write_checkpoint(prefix: str | os.PathLike, tensors: Mapping[str, np.ndarray], *,
