@@ -14,20 +14,18 @@ import numpy as np
 import torch
 from torch import nn
 
-from bss.data.snippets import PreparedSplit, SnippetDataset
+from bss.data.snippets import PreparedSplit, snippet_frame_batches
 from bss.evaluate.segmentation import SegmentationMeter, eval_spec
 from bss.nets import load_model
 
-SNIPPETS = 200  # evenly spaced video snippets the statistics are re-estimated on (600 frames)
 EXPERIMENTS = {"cs2k": ("cs", "k"), "sun2sn": ("sun", "sn"), "sn2sn": ("sn", "sn"), "cs2cs": ("cs", "cs")}
 GROUPS = {"stem+layer1": ("bn1", "layer1"), "layer2": ("layer2",), "layer3": ("layer3",), "layer4": ("layer4",)}
 
 
 def video_frames(dataset: str) -> torch.Tensor:
-    """(SNIPPETS * 3, 3, H, W) frames of evenly spaced snippets of data/prepared/<dataset>, unaugmented."""
-    data = SnippetDataset(f"data/prepared/{dataset}", "snippets")
-    picks = np.linspace(0, len(data) - 1, min(SNIPPETS, len(data))).astype(int)
-    return torch.cat([data[int(i)]["images"] for i in picks])
+    """(n * 3, 3, H, W) frames of the STATISTICS_SNIPPETS evenly spaced snippets of data/prepared/<dataset> that
+    `bootstrap.batchnorm: reestimate` averages over, unaugmented."""
+    return torch.cat(list(snippet_frame_batches(f"data/prepared/{dataset}")))
 
 
 def test_miou(net: nn.Module, supervised: str, test: str) -> float:
