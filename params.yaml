@@ -60,8 +60,8 @@ datasets:          # cs, k, sn, sun; experiments name them
     options: {camera: true}
 
 models:            # width: channel multiplier, 1.0 is the published architecture (README lists parameter counts)
-  # init: path of a local torchvision-format ResNet-50 state dict (.pth) to start from (DispNet: its first conv),
-  # or null (the default trains from scratch; nothing is ever downloaded).
+  # init: a torchvision-format ResNet-50 to start from (DispNet: its first conv): a local .pth, `torchvision`
+  # (its ImageNet weights, downloaded once into torch.hub's cache), or null (the default: from scratch, no download).
   dispnet: {width: 0.25, init: null}
   # output_scale: factor on the pose net's raw outputs. SfMLearner's 0.01 (profiles/paper.yaml) suits its long
   # schedule; this short one must reach metric motion (~1 m per frame outdoors) early in the pose warm-up.

@@ -220,7 +220,8 @@ class DatasetConfig(_Node):
 @dataclass(frozen=True, kw_only=True)
 class DispNetConfig(_Node):
     width: float = param("channel multiplier; 1.0 = SfMLearner's DispNet", positive, default=1.0)
-    init: str | None = param("local torchvision-format ResNet-50 state dict to start the first conv from, or null",
+    init: str | None = param("torchvision-format ResNet-50 to start the first conv from: a local state dict, "
+                             "torchvision (its ImageNet weights, downloaded once), or null",
                              default=None)
 
 
@@ -239,7 +240,8 @@ class AdapNetConfig(_Node):
                          one_of(ADAPNET_VARIANTS), default="torchvision")
     # The public AdapNet++ code uses 0.7.
     dropout: float = param("drop probability on res5c's residual branch in stage 1", probability, default=0.5)
-    init: str | None = param("local torchvision-format ResNet-50 state dict to start the backbone from, or null",
+    init: str | None = param("torchvision-format ResNet-50 to start the backbone from: a local state dict, "
+                             "torchvision (its ImageNet weights, downloaded once), or null",
                              default=None)
 
 

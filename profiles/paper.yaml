@@ -63,7 +63,7 @@ datasets:
 models:
   dispnet: {width: 1.0, init: null}
   posenet: {width: 1.0, output_scale: 0.01}   # SfMLearner's output scale
-  # adapnet: set init to a local ResNet-50 .pth (ImageNet) as the paper
+  # adapnet: init `torchvision` (ImageNet, downloaded once; offline: a local ResNet-50 .pth) as the paper
   adapnet: {width: 1.0, dropout: 0.5, init: null, variant: torchvision}
 
 supervise:

@@ -49,8 +49,8 @@ datasets:
     options: {camera: true}
 
 models:            # width multipliers: 1.0 is the published architecture (README lists parameter counts)
-  # init: path of a local torchvision-format ResNet-50 state dict (.pth) to start the encoder from, or null
-  # (the default trains from scratch; nothing is ever downloaded).
+  # init: a torchvision-format ResNet-50 to start the encoder from: a local .pth, `torchvision` (its ImageNet
+  # weights, downloaded once), or null (the default trains from scratch; nothing is downloaded).
   dispnet: {width: 0.125, init: null}
   posenet: {width: 0.125, output_scale: 0.1}
   adapnet: {width: 0.0625, dropout: 0.5, init: null, variant: torchvision}

@@ -286,6 +286,38 @@ def test_init_from_resnet_loads_the_backbone(resnet_file):
     assert torch.equal(model.layer3[2].conv2.weight, state["layer3.2.conv2.weight"])  # a multiscale unit
 
 
+def test_init_torchvision_takes_the_file_from_torch_hubs_cache_and_checks_its_hash(resnet_file, tmp_path,
+                                                                                 monkeypatch):
+    import hashlib
+    import shutil
+    import bss.nets as nets_module
+    path, state = resnet_file
+    prefix = hashlib.sha256(path.read_bytes()).hexdigest()[:8]
+    monkeypatch.setattr(nets_module, "TORCHVISION_RESNET50_URL", f"https://example.invalid/resnet50-{prefix}.pth")
+    monkeypatch.setattr(torch.hub, "get_dir", lambda: str(tmp_path / "hub"))
+    (tmp_path / "hub" / "checkpoints").mkdir(parents=True)
+    shutil.copy(path, tmp_path / "hub" / "checkpoints" / f"resnet50-{prefix}.pth")  # as torch.hub caches it
+    model = AdapNetPP(11, 1.0)
+    assert set(init_from_resnet(model, "torchvision")) == {k for k in state if not k.startswith("fc.")}
+    (tmp_path / "hub" / "checkpoints" / f"resnet50-{prefix}.pth").write_bytes(b"not the weights")
+    with pytest.raises(CheckpointError, match=f"sha256 .*expected {prefix}"):
+        init_from_resnet(model, "torchvision")
+
+
+def test_init_torchvision_offline_names_the_file_to_place(tmp_path, monkeypatch):
+    from urllib.error import URLError
+
+    def offline(url, dst, hash_prefix=None, progress=True):
+        raise URLError("no route to host")
+    monkeypatch.setattr(torch.hub, "get_dir", lambda: str(tmp_path / "hub"))
+    monkeypatch.setattr(torch.hub, "download_url_to_file", offline)
+    target = tmp_path / "hub" / "checkpoints" / "resnet50-0676ba61.pth"
+    with pytest.raises(CheckpointError, match=f"could not download .*resnet50-0676ba61.pth.*place that file at "
+                                              f"{target}"):
+        build_model("adapnet", num_classes=11, init="torchvision")
+    assert not target.exists()
+
+
 def test_init_from_resnet_without_bn_counters(resnet_file, tmp_path):
     # torchvision's original resnet50 file predates BatchNorm's num_batches_tracked.
     _, state = resnet_file

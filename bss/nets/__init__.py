@@ -11,6 +11,7 @@ logits and the pose net's output are cast to it.
 """
 from __future__ import annotations
 
+import hashlib
 import inspect
 import os
 from pathlib import Path
@@ -183,6 +184,34 @@ def load_model(path: str | os.PathLike, arch: str | None = None, cfg: dict | Non
     return model, {"arch": saved_arch, "cfg": wanted, "extra": blob.get("extra", {})}
 
 
+# `init: torchvision`: torchvision's ResNet50_Weights.IMAGENET1K_V1, whose file name carries its sha256's first
+# 8 hex digits (torchvision's convention, checked by torch.hub).
+TORCHVISION_INIT = "torchvision"
+TORCHVISION_RESNET50_URL = "https://download.pytorch.org/models/resnet50-0676ba61.pth"
+
+
+def torchvision_resnet50() -> Path:
+    """torchvision's ImageNet ResNet-50 file in torch.hub's cache (<torch.hub.get_dir()>/checkpoints/), downloaded
+    there once with its hash check when missing. CheckpointError, naming the file to place there, when the
+    download fails (an offline machine) or a file found there is not that file."""
+    name = TORCHVISION_RESNET50_URL.rsplit("/", 1)[1]
+    prefix = name.rsplit("-", 1)[1].split(".")[0]
+    target = Path(torch.hub.get_dir()) / "checkpoints" / name
+    if not target.is_file():
+        target.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            torch.hub.download_url_to_file(TORCHVISION_RESNET50_URL, str(target), hash_prefix=prefix, progress=False)
+        except Exception as exc:  # URLError offline, RuntimeError on a hash mismatch
+            raise CheckpointError(f"init: {TORCHVISION_INIT}: could not download {TORCHVISION_RESNET50_URL} "
+                                  f"({type(exc).__name__}: {exc}); on an offline machine place that file at "
+                                  f"{target}, or set init to a local ResNet-50 .pth") from exc
+    digest = hashlib.sha256(target.read_bytes()).hexdigest()
+    if not digest.startswith(prefix):
+        raise CheckpointError(f"{target}: sha256 {digest[:8]}..., expected {prefix}... (torchvision's {name}); "
+                              f"delete it to download it again")
+    return target
+
+
 def _read_resnet(path: Path) -> dict[str, torch.Tensor]:
     state = _read(path, "cpu", "ResNet-50 state dict")
     if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()) \
@@ -234,13 +263,14 @@ def _init_dispnet(model: DispNet, state: dict[str, torch.Tensor], path: Path) ->
 
 
 def init_from_resnet(model: nn.Module, path: str | os.PathLike) -> list[str]:
-    """Start a network from a local torchvision-format ResNet-50 state dict; returns the model keys loaded.
+    """Start a network from a torchvision-format ResNet-50 state dict; returns the model keys loaded.
 
     AdapNetPP: the whole backbone (conv1, bn1, layer1..layer4; needs width 1); decoder and eASPP untouched.
     DispNet: only its first conv shares ResNet's kernel shape; it gets conv1 + bn1 folded (first filters).
-    Nothing is ever downloaded: `path` must be a local file.
+    `path`: a local file, or TORCHVISION_INIT for torchvision's ImageNet weights (`torchvision_resnet50`, the
+    only download, and only when asked for).
     """
-    path = Path(path)
+    path = torchvision_resnet50() if str(path) == TORCHVISION_INIT else Path(path)
     model = getattr(model, "module", model)
     if isinstance(model, AdapNetPP):
         return _init_adapnet(model, _read_resnet(path), path)
