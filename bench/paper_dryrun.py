@@ -224,8 +224,7 @@ def markdown(stages: list[dict], disk_rows: list[dict], machine: str, minutes: f
               "days) at the threads above; preparation and evaluation are extrapolated per item, their fixed costs "
               "(start-up, model loading) included, so they are upper bounds.",
               gpu_line, "", "## Prepared data", "",
-              "Bytes per item measured on the fixtures (HDF5 shards: PNG images and labels, shuffled-gzip depth; "
-              "fixture images are smooth texture",
+              "Bytes per item measured on the fixtures (gzip-compressed HDF5 shards; fixture images are smooth texture",
               "plus sensor noise, so real photographs may compress somewhat differently), times the paper's items.", "",
               "| dataset | split | kind | bytes / item | bytes / frame | paper items | paper GiB |",
               "|---|---|---|---:|---:|---:|---:|"]

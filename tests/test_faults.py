@@ -83,10 +83,9 @@ def test_truncated_shard_names_the_shard_and_the_stage_to_rerun(prepared):
 def test_damaged_bytes_in_one_item_name_the_shard_when_that_item_is_read(prepared):
     shard = prepared / "train_000.h5"
     with h5py.File(shard, "r") as f:
-        png = bytes(f["images"][1, 0])  # item 1's PNG
+        chunk = f["images"].id.get_chunk_info(1)  # item 1's compressed image bytes
     raw = bytearray(shard.read_bytes())
-    at = raw.index(png)
-    raw[at:at + len(png)] = b"\xff" * len(png)
+    raw[chunk.byte_offset:chunk.byte_offset + chunk.size] = b"\xff" * chunk.size
     shard.write_bytes(bytes(raw))
     data = PreparedSplit(prepared, "train")
     assert data[0].images.shape == (1, 32, 64, 3)  # the other items still read

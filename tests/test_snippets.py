@@ -55,12 +55,9 @@ def test_round_trip_and_manifest(tmp_path):
         got, want = data[i], fake_load(3, 100 + i)
         for field in ("images", "intrinsics", "poses", "depth", "labels"):
             np.testing.assert_array_equal(getattr(got, field), getattr(want, field))
-    assert manifest["format_version"] == snippets.FORMAT_VERSION and manifest["storage"] == snippets.STORAGE
-    with h5py.File(tmp_path / "toy" / "snippets_000.h5") as f:  # one PNG per frame, one chunk per item
-        assert f["images"].shape == (3, 3) and f["labels"].shape == (3, 3) and f["depth"].chunks[0] == 1
-        assert f.attrs["format_version"] == snippets.FORMAT_VERSION
-        png = bytes(f["images"][0, 1])
-        assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    with h5py.File(tmp_path / "toy" / "snippets_000.h5") as f:  # one chunk per item: random access
+        assert f["images"].chunks == (1, 3, H, W, 3)
+        assert f["depth"].chunks[0] == 1 and f["labels"].chunks == (1, 3, H, W)
     with pytest.raises(KeyError, match="no split 'test'"):
         PreparedSplit(tmp_path / "toy", "test")
 
@@ -204,68 +201,6 @@ def test_depth_returned_when_stored_at_image_size(tmp_path):
                    splits=even, progress=False)
     item = SnippetDataset(tmp_path / "even", "train", augment=True)[1]
     assert item["depth"].shape == (1, 1, H, W) and (item["depth"] > 0).all()
-
-
-def test_png_round_trip_is_exact_for_images_and_labels():
-    rng = np.random.default_rng(5)
-    image = rng.integers(0, 256, (37, 53, 3), dtype=np.uint8)
-    labels = rng.choice(np.array([0, 1, 7, 254, 255], np.uint8), (37, 53))
-    np.testing.assert_array_equal(snippets.decode_png(snippets.encode_png(image), image.shape), image)
-    np.testing.assert_array_equal(snippets.decode_png(snippets.encode_png(labels), labels.shape), labels)
-    import cv2  # the stored PNG is an ordinary RGB PNG: what any reader (cv2 gives BGR) sees
-    np.testing.assert_array_equal(cv2.imdecode(snippets.encode_png(image), cv2.IMREAD_COLOR)[..., ::-1], image)
-    with pytest.raises(ValueError, match=r"expected a \(37, 53\) uint8 image, got \(37, 53, 3\)"):
-        snippets.decode_png(snippets.encode_png(image), labels.shape)
-    with pytest.raises(ValueError, match="undecodable"):
-        snippets.decode_png(np.zeros(10, np.uint8), image.shape)
-
-
-def test_depth_round_trip_is_exact(tmp_path):
-    """float32 depth (shuffle + gzip) is lossless: every bit, including 0 = no measurement and far values."""
-    def load(ref):
-        rng = np.random.default_rng(ref)
-        depth = (1.0 / rng.uniform(1e-4, 2.0, (2, H, W))).astype(np.float32)  # 0.5 m .. 10 km
-        depth[:, ::3] = 0.0
-        return Sample(np.zeros((2, H, W, 3), np.uint8), np.eye(3, dtype=np.float32), depth=depth)
-
-    write_prepared(tmp_path / "d", dataset="toy", source="synthetic", classes=("a",), height=H, width=W,
-                   splits={"s": SplitSource("snippets", [1, 2], load)}, progress=False)
-    data = PreparedSplit(tmp_path / "d", "s")
-    for i in range(2):
-        assert data[i].depth.dtype == np.float32
-        np.testing.assert_array_equal(data[i].depth.view(np.uint32), load(i + 1).depth.view(np.uint32))
-
-
-def test_shards_of_another_format_version_are_refused_naming_the_file(tmp_path):
-    _write(tmp_path / "toy", workers=1)
-    shard = tmp_path / "toy" / "train_001.h5"
-    with h5py.File(shard, "a") as f:  # what a format-1 shard looks like to the reader: no format_version
-        del f.attrs["format_version"]
-    with pytest.raises(snippets.PreparedDataError,
-                       match=rf"{shard}: prepared-data format 1: images, labels and depth as raw gzip-4 arrays; "
-                             r"expected format 2: images and labels as PNG"):
-        PreparedSplit(tmp_path / "toy", "train")
-    with pytest.raises(snippets.PreparedDataError, match=rf"{shard}: prepared-data format 1"):
-        snippets.verify_shard(shard, "any", 3)
-    manifest = tmp_path / "toy" / "manifest.json"
-    manifest.write_text(manifest.read_text().replace('"format_version": 2', '"format_version": 1'))
-    with pytest.raises(snippets.PreparedDataError, match=rf"{manifest}: format_version 1 \(format 1: images, "
-                                                         r"labels and depth as raw gzip-4 arrays\), expected 2"):
-        PreparedSplit(tmp_path / "toy", "train")
-
-
-def test_damaged_png_names_the_shard(tmp_path):
-    _write(tmp_path / "toy", workers=1)
-    shard = tmp_path / "toy" / "train_000.h5"
-    with h5py.File(shard, "r") as f:
-        png = bytes(f["images"][1, 0])
-    raw = shard.read_bytes()
-    at = raw.index(png)
-    shard.write_bytes(raw[:at + 16] + b"\xff" * (len(png) - 16) + raw[at + len(png):])
-    data = PreparedSplit(tmp_path / "toy", "train")
-    assert data[0].images.shape == (1, H, W, 3)
-    with pytest.raises(snippets.PreparedDataError, match=rf"{shard}: damaged prepared data"):
-        data[1]
 
 
 def test_read_manifest_errors(tmp_path):

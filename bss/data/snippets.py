@@ -4,19 +4,11 @@ Layout of a prepared folder::
 
     manifest.json            source, dataset, classes, resolution, splits (count, kind, frames, shards, fields)
     <split>_<k:03d>.h5       one HDF5 shard per split per <= shard_size items, datasets (N = items in shard):
-        images      (N, T) PNG bytes, RGB 8-bit    one PNG per frame, so one item is read without the shard
+        images      (N, T, H, W, 3) uint8          chunk = one item, so one item is read without the shard
         intrinsics  (N, 3, 3) float32              for (H, W)
         poses       (N, T, 4, 4) float32           camera-to-world, when known
-        depth       (N, T, Hd, Wd) float32 metres  0 = no measurement, padded; depth_size (N, 2) its true size;
-                                                   chunk = one item, byte-shuffled gzip 4
-        labels      (N, T) PNG bytes, 8-bit grey   class index, 255 void
-
-Storage (FORMAT_VERSION 2, `STORAGE`; recorded in the manifest and in every shard's attributes): every field is
-lossless, so a prepared item reads back bit for bit what its source gave. Images and labels are PNGs
-(cv2, compression level `PNG_LEVEL`), depth float32 under HDF5's byte shuffle and gzip; bench/storage.py
-measured the choice (bytes per item, the loader's snippets/s per worker at 768x384) against raw gzip arrays
-(format 1), JPEG and float16 / uint16-millimetre depth. Shards of another format version are refused with
-PreparedDataError naming the file, the format found and the one expected.
+        depth       (N, T, Hd, Wd) float32 metres  0 = no measurement, padded; depth_size (N, 2) its true size
+        labels      (N, T, H, W) uint8             class index, 255 void
 
 Writing is resumable (finished shards in ``<out_dir>.partial/`` are reused when their items match and every
 item reads back whole) and atomic (``out_dir`` appears only when complete; each shard is written under a name
@@ -51,20 +43,14 @@ from tqdm import tqdm
 
 from bss.io import atomic_write, read_json, write_text_atomic
 
-FORMAT_VERSION = 2
-# How each field is stored in this format version (the manifest and every shard record it; module docstring).
-STORAGE = {"images": "png", "labels": "png", "depth": "float32, shuffle + gzip 4", "version": FORMAT_VERSION}
-_FORMATS = {1: "format 1: images, labels and depth as raw gzip-4 arrays",
-            2: "format 2: images and labels as PNG, depth float32 shuffle + gzip 4"}
+FORMAT_VERSION = 1
 KINDS = ("frames", "snippets", "sequence")
 FIELDS = ("poses", "depth", "labels")
 MANIFEST = "manifest.json"
 # default shard sizes: >= 500 frames per file (few files keep DVC fast), one item per HDF5 chunk
 FRAMES_PER_SHARD = 500
 SNIPPETS_PER_SHARD = 170
-PNG_LEVEL = 1  # zlib level of the PNGs: level 3 saved 0.3% of the bytes at 768x384 (bench/storage.py)
-_COMPRESSION = dict(compression="gzip", compression_opts=4, shuffle=True)  # depth: shuffle groups float bytes
-_PNG = h5py.vlen_dtype(np.uint8)
+_COMPRESSION = dict(compression="gzip", compression_opts=4, shuffle=False)
 
 
 @dataclass
@@ -141,25 +127,6 @@ def _describe(fn) -> str:
     return f"{getattr(fn, '__module__', '')}.{getattr(fn, '__qualname__', repr(fn))}"
 
 
-def encode_png(a: np.ndarray) -> np.ndarray:
-    """(H, W, 3) RGB or (H, W) uint8 -> its PNG bytes (uint8 (n,)), lossless."""
-    if a.ndim == 3:
-        a = cv2.cvtColor(a, cv2.COLOR_RGB2BGR)  # PNG files hold RGB; cv2 writes from BGR
-    ok, buf = cv2.imencode(".png", np.ascontiguousarray(a), [cv2.IMWRITE_PNG_COMPRESSION, PNG_LEVEL])
-    if not ok:
-        raise ValueError(f"cv2 could not encode a {a.shape} {a.dtype} array as PNG")
-    return buf.reshape(-1)
-
-
-def decode_png(buf: np.ndarray, shape: tuple) -> np.ndarray:
-    """PNG bytes -> the uint8 array of `shape` ((H, W, 3) RGB or (H, W)); ValueError when they are not one."""
-    a = cv2.imdecode(np.asarray(buf, np.uint8), cv2.IMREAD_UNCHANGED)
-    if a is None or a.shape != tuple(shape) or a.dtype != np.uint8:
-        got = "undecodable bytes" if a is None else f"{a.shape} {a.dtype}"
-        raise ValueError(f"stored PNG: expected a {tuple(shape)} uint8 image, got {got}")
-    return cv2.cvtColor(a, cv2.COLOR_BGR2RGB) if a.ndim == 3 else a
-
-
 def _shard_key(split, kind, items, load, height, width) -> str:
     text = json.dumps([FORMAT_VERSION, split, kind, height, width, _describe(load), [repr(i) for i in items]])
     return hashlib.sha256(text.encode()).hexdigest()
@@ -199,7 +166,7 @@ def _fill_shard(path: Path, split, items, load, height, width, key) -> None:
             has = tuple(getattr(s, k) is not None for k in FIELDS)
             if fields is None:
                 fields, frames = has, T
-                f.create_dataset("images", shape=(n, T), dtype=_PNG, track_times=False)
+                _create(f, "images", (n, T, height, width, 3), np.uint8, None)
                 f.create_dataset("intrinsics", shape=(n, 3, 3), dtype=np.float32, track_times=False)
                 if has[0]:
                     f.create_dataset("poses", shape=(n, T, 4, 4), dtype=np.float32, track_times=False)
@@ -208,12 +175,11 @@ def _fill_shard(path: Path, split, items, load, height, width, key) -> None:
                     _create(f, "depth", (n, T) + dmax, np.float32, (n, T, None, None))
                     f.create_dataset("depth_size", shape=(n, 2), dtype=np.int32, track_times=False)
                 if has[2]:
-                    f.create_dataset("labels", shape=(n, T), dtype=_PNG, track_times=False)
+                    _create(f, "labels", (n, T, height, width), np.uint8, None)
             elif has != fields or T != frames:
                 raise ValueError(f"{where}: every item of a split must have the same frames and fields "
                                  f"({dict(zip(FIELDS, fields))}, T={frames}); got {dict(zip(FIELDS, has))}, T={T}")
-            for t in range(T):
-                f["images"][i, t] = encode_png(s.images[t])
+            f["images"][i] = s.images
             f["intrinsics"][i] = np.asarray(s.intrinsics, np.float32)
             if has[0]:
                 f["poses"][i] = np.asarray(s.poses, np.float32)
@@ -225,12 +191,8 @@ def _fill_shard(path: Path, split, items, load, height, width, key) -> None:
                 f["depth"][i, :, :hd, :wd] = s.depth.astype(np.float32)
                 f["depth_size"][i] = (hd, wd)
             if has[2]:
-                for t in range(T):
-                    f["labels"][i, t] = encode_png(s.labels[t])
+                f["labels"][i] = s.labels
         f.attrs["key"] = key
-        f.attrs["format_version"] = FORMAT_VERSION
-        f.attrs["storage"] = json.dumps(STORAGE, sort_keys=True)
-        f.attrs["resolution"] = (height, width)
         f.attrs["frames"] = frames
         f.attrs["fields"] = json.dumps(dict(zip(FIELDS, fields)))
 
@@ -240,40 +202,16 @@ def _shard_meta(path) -> tuple[str, int, dict]:
         return str(f.attrs["key"]), int(f.attrs["frames"]), json.loads(f.attrs["fields"])
 
 
-def check_format(path, f) -> None:
-    """Raise PreparedDataError unless the open shard `f` (at `path`) is of this FORMAT_VERSION."""
-    found = int(f.attrs.get("format_version", 1))  # format 1 shards did not record it
-    if found != FORMAT_VERSION:
-        raise PreparedDataError(f"{path}: prepared-data {_FORMATS.get(found, f'format {found}')}; expected "
-                                f"{_FORMATS[FORMAT_VERSION]}; rerun the prepare stage of its dataset "
-                                "(dvc repro -f prepare_<dataset>) to write it again")
-
-
-def _read_item(f, j: int, fields: dict) -> Sample:
-    """Item j of the open shard `f`, every field decoded (PNGs checked against the shard's resolution)."""
-    H, W = (int(v) for v in f.attrs["resolution"])
-    depth = None
-    if fields["depth"]:
-        hd, wd = f["depth_size"][j]
-        depth = f["depth"][j, :, :hd, :wd]
-    labels = np.stack([decode_png(b, (H, W)) for b in f["labels"][j]]) if fields["labels"] else None
-    return Sample(images=np.stack([decode_png(b, (H, W, 3)) for b in f["images"][j]]),
-                  intrinsics=f["intrinsics"][j], poses=f["poses"][j] if fields["poses"] else None,
-                  depth=depth, labels=labels)
-
-
 def verify_shard(path, key: str, count: int) -> None:
-    """Raise unless the shard at `path` is of this format, was written for `key` and every item decodes."""
+    """Raise unless the shard at `path` was written for `key` and every item of every dataset decodes."""
     with h5py.File(path, "r") as f:
-        check_format(path, f)
         if str(f.attrs["key"]) != key:
             raise ValueError(f"{path}: written for other items (key {f.attrs['key']!r})")
         for name, data in f.items():
             if data.shape[0] != count:
                 raise ValueError(f"{path}: dataset {name!r} has {data.shape[0]} items, expected {count}")
-        fields = json.loads(f.attrs["fields"])
-        for i in range(count):  # one item at a time: gzip and PNG decoding catch damaged bytes
-            _read_item(f, i, fields)
+            for i in range(count):  # one chunk (item) at a time: decompression catches damaged bytes
+                data[i]
 
 
 def write_prepared(out_dir, *, dataset: str, source: str, classes: Sequence[str], height: int, width: int,
@@ -323,7 +261,7 @@ def write_prepared(out_dir, *, dataset: str, source: str, classes: Sequence[str]
         for job in jobs:
             bar.update(_write_shard(job)[1])
     bar.close()
-    manifest = {"format_version": FORMAT_VERSION, "storage": STORAGE, "dataset": dataset, "source": source, "classes": list(classes),
+    manifest = {"format_version": FORMAT_VERSION, "dataset": dataset, "source": source, "classes": list(classes),
                 "resolution": [int(height), int(width)], "splits": {}}
     for split, (kind, count, shards) in plan.items():
         _, frames, fields = _shard_meta(partial / shards[0])
@@ -355,11 +293,9 @@ def read_manifest(directory) -> dict:
     if not isinstance(manifest, dict):
         raise PreparedDataError(f"{path}: not a prepared-data manifest (expected a JSON object); prepare the "
                                 "dataset again")
-    found = manifest.get("format_version")
-    if found != FORMAT_VERSION:
-        raise PreparedDataError(f"{path}: format_version {found} ({_FORMATS.get(found, 'unknown')}), expected "
-                                f"{FORMAT_VERSION} ({_FORMATS[FORMAT_VERSION]}); prepare the dataset again "
-                                f"(dvc repro -f prepare_{manifest.get('dataset', '<dataset>')})")
+    if manifest.get("format_version") != FORMAT_VERSION:
+        raise ValueError(f"{path}: format_version {manifest.get('format_version')}, expected {FORMAT_VERSION}; "
+                         "prepare the dataset again")
     return manifest
 
 
@@ -378,7 +314,6 @@ class PreparedSplit:
         for name in self.shards:
             with self._reading(name):
                 with h5py.File(self.dir / name, "r") as f:
-                    check_format(self.dir / name, f)
                     sizes.append(f["images"].shape[0])
                     if self.fields["depth"]:
                         full = full and bool((f["depth_size"][:] == self.manifest["resolution"]).all())
@@ -395,8 +330,6 @@ class PreparedSplit:
         """h5py's errors for a truncated or damaged shard (OSError, KeyError, ...) become PreparedDataError."""
         try:
             yield
-        except PreparedDataError:
-            raise  # already names the file (a shard of another format version)
         except (OSError, KeyError, ValueError, RuntimeError) as exc:
             raise _damaged(self.dir / shard, self.manifest.get("dataset", "<dataset>"), exc) from exc
 
@@ -425,7 +358,14 @@ class PreparedSplit:
         k = int(np.searchsorted(self.offsets, i, side="right") - 1)
         j = i - int(self.offsets[k])
         with self._reading(self.shards[k]):
-            return _read_item(self._file(k), j, self.fields)
+            f = self._file(k)
+            depth = None
+            if self.fields["depth"]:
+                hd, wd = f["depth_size"][j]
+                depth = f["depth"][j, :, :hd, :wd]
+            return Sample(images=f["images"][j], intrinsics=f["intrinsics"][j],
+                          poses=f["poses"][j] if self.fields["poses"] else None, depth=depth,
+                          labels=f["labels"][j] if self.fields["labels"] else None)
 
     def __getstate__(self):
         state = dict(self.__dict__)
