@@ -123,6 +123,39 @@ def prepared_sizes(work: Path) -> dict[str, dict[str, dict]]:
     return sizes
 
 
+# The loader's rate a GPU needs: 25 steps/s of 4 snippets from 16 cores' workers (issue 42's figure).
+NEEDED_SNIPPETS_PER_S = 25 * 4 / 16
+LOADER_PASSES = 3  # passes over a split's (few) fixture snippets, each with other random crops
+
+
+def loader_rates(work: Path, paper: dict) -> dict[str, float]:
+    """{dataset: training snippets/s of one DataLoader worker} in `work`'s data/prepared/: SnippetDataset's
+    __getitem__ (the shard's item read and decompressed) with the paper profile's augmentation (bootstrap.scale_max, flip), timed in a subprocess on one
+    thread (a worker's share of the cores), after one untimed item."""
+    code = (
+        "import sys, time, torch\n"
+        "torch.set_num_threads(1)\n"
+        "from bss.data.snippets import SnippetDataset\n"
+        "folder, scale, flip, passes = sys.argv[1], float(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4])\n"
+        "data = SnippetDataset(folder, 'snippets', augment=True, scale_max=scale, seed=0, flip=flip)\n"
+        "data.set_epoch(0); data[0]\n"
+        "start = time.perf_counter()\n"
+        "for epoch in range(1, passes + 1):\n"
+        "    data.set_epoch(epoch)\n"
+        "    for i in range(len(data)): data[i]\n"
+        "print(passes * len(data) / (time.perf_counter() - start))\n")
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(work)}
+    rates = {}
+    for folder in sorted((work / "data" / "prepared").glob("*/manifest.json")):
+        if "snippets" not in json.loads(folder.read_text())["splits"]:
+            continue
+        out = subprocess.run([sys.executable, "-c", code, str(folder.parent), str(paper["bootstrap"]["scale_max"]),
+                              str(paper["bootstrap"]["flip"]), str(LOADER_PASSES)], cwd=work, env=env,
+                             capture_output=True, text=True, check=True).stdout
+        rates[folder.parent.name] = float(out.split()[-1])
+    return rates
+
+
 def stage_rows(work: Path) -> list[dict[str, str]]:
     with (work / "reports" / "timings.csv").open(newline="") as f:
         return list(csv.DictReader(f))
@@ -197,7 +230,8 @@ def disk(sizes: dict, paper: dict) -> list[dict]:
     return rows
 
 
-def markdown(stages: list[dict], disk_rows: list[dict], machine: str, minutes: float, gpu: dict | None) -> str:
+def markdown(stages: list[dict], disk_rows: list[dict], machine: str, minutes: float, gpu: dict | None,
+             loader: dict[str, float], resolutions: dict[str, str]) -> str:
     gib = {}
     for r in disk_rows:
         gib[r["dataset"]] = gib.get(r["dataset"], 0.0) + r["paper_gib"]
@@ -232,7 +266,18 @@ def markdown(stages: list[dict], disk_rows: list[dict], machine: str, minutes: f
         lines.append(f"| {r['dataset']} | {r['split']} | {r['kind']} | {r['bytes_per_item']:,} | {r['bytes_per_frame']:,} | "
                      f"{r['paper_items']:,} | {r['paper_gib']} |")
     lines += ["", "data/prepared/ of the full paper profile: " + ", ".join(f"{d} {g:.1f} GiB" for d, g in gib.items())
-              + f"; {sum(gib.values()):.1f} GiB in all (DVC's cache holds a second copy).", ""]
+              + f"; {sum(gib.values()):.1f} GiB in all (DVC's cache holds a second copy unless its link type is "
+              "reflink, hardlink or symlink: docs/gpu.md).", "",
+              "## The loader", "",
+              "Training snippets per second of one DataLoader worker on one thread: the shards read, scaled, "
+              "cropped and mirrored as the paper profile's bootstrap stage does (bench/paper_dryrun.py "
+              f"`loader_rates`); a GPU at 25 steps/s of 4 snippets fed by 16 workers needs {NEEDED_SNIPPETS_PER_S:.2f} "
+              "a worker.", "",
+              "| dataset | resolution (WxH) | snippets/s per worker | workers for 100 snippets/s |",
+              "|---|---|---:|---:|"]
+    for dataset, rate in loader.items():
+        lines.append(f"| {dataset} | {resolutions.get(dataset, '?')} | {rate:.1f} | {100 / rate:.1f} |")
+    lines.append("")
     return "\n".join(lines)
 
 
@@ -285,7 +330,9 @@ def write_report(project: Path) -> None:
     stages = extrapolate(rows, sizes, paper, gpu)
     machine = f"{rows[0]['machine']}, {rows[0]['cpu_model']}"
     minutes = run_minutes(rows)
-    REPORT_MD.write_text(markdown(stages, disk(sizes, paper), machine, minutes, gpu))
+    resolutions = {ds: f"{cfg['width']}x{cfg['height']}" for ds, cfg in paper["datasets"].items()}
+    REPORT_MD.write_text(markdown(stages, disk(sizes, paper), machine, minutes, gpu, loader_rates(project, paper),
+                                  resolutions))
     write_csv(REPORT_CSV, stages)
     print(f"paper-dryrun: {REPORT_MD}, {REPORT_CSV} (the run: {minutes:.1f} min)")
 

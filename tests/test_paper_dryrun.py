@@ -75,6 +75,14 @@ def test_scale_figures_from_the_run(run):
     assert disk[("cs", "snippets")]["paper_items"] == 2975 * 26
 
 
+def test_loader_rate_per_worker_at_the_papers_resolution(run):
+    paper = yaml.safe_load((ROOT / "profiles" / "paper.yaml").read_text())
+    rates = paper_dryrun.loader_rates(run, paper)
+    assert set(rates) == {"cs", "k"} and all(r > 0 for r in rates.values())  # the datasets with snippets
+    text = paper_dryrun.markdown([], [], "x", 1.0, None, rates, {"cs": "768x384", "k": "416x128"})
+    assert f"| cs | 768x384 | {rates['cs']:.1f} |" in text and "needs 6.25 a worker" in text
+
+
 def test_gpu_hours_come_from_the_stages_own_entry_or_its_kinds():
     gpu = {"cuda": "12.8", "paper_scale": {"bootstrap": {"bf16": {"steps_per_s": 4.0}, "fp32": {"steps_per_s": 2.0}},
                                            "bootstrap_cs2k": {"bf16": None, "fp32": {"steps_per_s": 10.0}}}}

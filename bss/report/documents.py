@@ -44,15 +44,18 @@ def timings_block(root: Path) -> str:
 def results_block(root: Path) -> str:
     """Two tables: segmentation and depth per experiment, ego-motion on cs2k (mean ± sd over the seeds)."""
     groups = seeds.by_experiment(_records(root))
-    lines = ["| experiment | seeds | mean IoU, supervised | bootstrapped − supervised | paper | AbsRel: supervised "
-             "| bootstrapped | self-supervised | constant depth |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| experiment | seeds | mean IoU, supervised | bootstrapped − supervised | bootstrapped − AdaBN | paper "
+             "| AbsRel: supervised | bootstrapped | self-supervised | constant depth |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for exp in EXPERIMENTS:
         if exp not in groups:
             continue
         s = seeds.summary(groups[exp])
-        gain = {(c.boot, c.ref): diff for c, diff, _ in seeds.gains(groups[exp])}.get(("boot_miou", "sup_miou"))
+        gains = {(c.boot, c.ref): diff for c, diff, _ in seeds.gains(groups[exp])}
+        gain, beyond = gains.get(("boot_miou", "sup_miou")), gains.get(("boot_miou", "adabn_miou"))
         paper = PAPER_MIOU[exp]
         lines.append(f"| {exp} | {len(groups[exp])} | {_ms(s.get('sup_miou'), 1)} | {_ms(gain, 2, signed=True)} | "
+                     f"{_ms(beyond, 2, signed=True)} | "
                      f"{paper['baseline']['mean']:.1f}, {paper['delta']['mean']:+.1f} | "
                      + " | ".join(_ms(s.get(f"{p}_abs_rel"), 3) for p in ("sup", "boot", "self", "const")) + " |")
     if "cs2k" in groups:
