@@ -303,3 +303,16 @@ def test_evaluate_stage_resolves_the_device_as_training_does(tmp_path, tiny_para
     with pytest.raises(ValueError, match=r"params device: 'cuda' requested but torch sees no CUDA device"):
         importlib.import_module("stages.evaluate").main(args)
     assert not (tmp_path / "m.json").exists()
+
+
+def test_adaptation_table_sets_the_bootstrapped_gain_beside_the_videos_statistics_alone():
+    info = {"data": {"dataset": "cs", "source": "synthetic"},
+            "training": {"boot": {"schedule": {"steps": 300, "pose_warmup_steps": 600, "batchnorm": "reestimate"}}}}
+    reports = {"cs2cs": {"metrics": {"sup_miou": 40.0, "adabn_miou": 41.25, "boot_miou": 41.5}, "info": info},
+               "sn2sn": {"metrics": {"sup_miou": 20.0, "boot_miou": 20.0}, "info": {}}}  # evaluated before AdaBN
+    table = tables.adaptation_table(reports)
+    row = table.frame.iloc[0]
+    assert len(table.frame) == 1 and (row["Experiment"], row["Student BatchNorm"]) == ("cs2cs", "reestimate")
+    assert (row["AdaBN - Sup."], row["Boot. - Sup."], row["Boot. - AdaBN"]) == (1.25, 1.5, 0.25)
+    assert "reestimate" in table.markdown and "+0.25" in table.markdown and "+1.25" in table.markdown
+    assert tables.adaptation_table({"sn2sn": reports["sn2sn"]}) is None
