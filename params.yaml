@@ -17,12 +17,18 @@ datasets:          # cs, k, sn, sun; experiments name them
   # seed: the synthetic world's seed (real sources do not use it).
   # splits: number of items per split (labeled frames, 3-frame snippets, test frames, odometry frames;
   #   probe: 3-frame snippets WITH depth and labels for the semantic-consistency diagnostic, never trained on).
+  # source none: the dataset is not available; its stages, and those of every experiment that needs it, write
+  #   "not run" placeholders, and tabulate marks those rows "not run".
   # options: source-specific settings, checked by the source (profiles/paper.yaml shows the real adapters').
   #   synthetic: snippet_skip (cs, k: video frames between snippet frames, default 1; k is 10 Hz, cs 17 Hz),
   #   frame_skip (sn, sun: 30 fps frames between snippet frames, default 10); both apply to snippets and probe;
   #   camera (default false: a perfect camera): true sends every frame through the world's camera (auto-exposure,
   #   white balance, noise, motion blur, vignetting, flare, bloom: bss.data.synthetic.camera, docs/worlds.md);
   #   with a probe split, prepare also writes probe_clean, its snippets through a perfect camera.
+  # storage: how the prepared shards hold images, labels and depth: raw (gzip arrays: on these 64x128 frames
+  #   faster to read than a decode), png (PNG images and labels, byte-shuffled float32 depth: lossless), jpeg
+  #   (JPEG q95 images, PNG labels, float16 depth: a sixth of raw's bytes; the paper profile's choice,
+  #   reports/scale.md). bss.data.snippets has the measurements.
   cs:              # Cityscapes stand-in: city streets along KITTI's urban drives at 17 Hz, 11 classes, busy
     source: synthetic
     root: null
@@ -31,6 +37,7 @@ datasets:          # cs, k, sn, sun; experiments name them
     seed: 11
     splits: {train: 320, snippets: 320, test: 64, probe: 32}
     options: {snippet_skip: 2, camera: true}  # every other 17 Hz frame, as vid2depth's Cityscapes snippets (~0.9 m apart)
+    storage: raw
   k:               # KITTI stand-in: rural roads along KITTI's drives 00-10 at 10 Hz, same 11 classes, another look
     source: synthetic
     root: null
@@ -42,6 +49,7 @@ datasets:          # cs, k, sn, sun; experiments name them
     # the spread over seeds (docs/training.md, "What the pose net learns")
     splits: {snippets: 1600, test: 64, odom_09: 1591, odom_10: 1201, probe: 32}
     options: {camera: true}
+    storage: raw
   sn:              # ScanNet stand-in: indoor rooms, 20 classes, hand-held camera
     source: synthetic
     root: null
@@ -50,6 +58,7 @@ datasets:          # cs, k, sn, sun; experiments name them
     seed: 13
     splits: {train: 320, snippets: 320, test: 64, probe: 32}
     options: {camera: true}
+    storage: raw
   sun:             # SUN RGB-D stand-in: indoor rooms in another style, 37 classes (19 shared with sn)
     source: synthetic
     root: null
@@ -58,6 +67,7 @@ datasets:          # cs, k, sn, sun; experiments name them
     seed: 14
     splits: {train: 320, test: 64}
     options: {camera: true}
+    storage: raw
 
 models:            # width: channel multiplier, 1.0 is the published architecture (README lists parameter counts)
   # init: a torchvision-format ResNet-50 to start from (DispNet: its first conv): a local .pth, `torchvision`
@@ -82,6 +92,9 @@ supervise:         # stage 1: depth (L1 on inverse depth) + segmentation (cross-
   # DataLoader processes. 0 on 2 cores: loading takes ~2.5 ms per item, while a worker would take a core
   # from the training step (measured: 1 thread 0.54 s, 2 threads 0.32 s per bootstrapped step).
   workers: 0
+  # segmentation: per dataset, train (stage 1 trains AdapNet++) or an AdapNet++ checkpoint inside
+  # models/imported/<ds>/ (e.g. a public one, bss.nets.import_adapnet) that stage 1 takes as given, training depth alone.
+  segmentation: {cs: train, sn: train, sun: train}
 
 bootstrap:         # stage 2: the student fine-tunes the supervised nets beside a fresh ego-motion net
   steps: 300

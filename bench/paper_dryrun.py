@@ -1,5 +1,7 @@
 """`make paper-dryrun`: every stage of the graph through `dvc repro` on full-size fixtures in the real datasets'
 layouts (tests/fixtures_paper.py) with profiles/paper.yaml, then reports/scale.md and reports/scale.csv.
+As the paper, stage 1 is given the public AdapNet++ checkpoints (here release zips in TF's format with the public
+variable names, imported by bss.nets.import_adapnet) and trains depth alone.
 
 The run overrides only step counts, split caps and checkpoint cadence (OVERRIDES), never a resolution, a
 width or a batch size, so each stage's seconds per step, peak memory and prepared bytes per item are those
@@ -75,12 +77,34 @@ def dryrun_params(paper: dict, raw: dict[str, Path], caps: dict = SPLIT_CAPS) ->
         ds["sn"]["root"] = str(raw["scannet"] / "scannet_frames_25k")
         ds["sn"]["options"]["sequences_root"] = str(raw["scannet"] / "scans")
         ds["sun"]["root"] = str(raw["sunrgbd"])
+    else:  # a user with KITTI and Cityscapes only: the indoor experiments are not run (bss.not_run)
+        ds["sn"]["source"] = ds["sun"]["source"] = "none"
     for name, cap in caps.items():
         ds[name]["splits"] = {split: min(ds[name]["splits"][split], n) for split, n in cap.items()}
     for schedule in ("supervise", "bootstrap", "selfsup"):
         set_schedule(params, schedule, **SCHEDULE_OVERRIDES)
     set_schedule(params, "bootstrap", pose_warmup_steps=POSE_WARMUP_STEPS)
     return params
+
+
+def import_releases(project: Path, params: dict, releases: Path) -> dict[str, Path]:
+    """For each dataset present whose `supervise.segmentation` names a checkpoint, a public AdapNet++ release zip in
+    TF's format (tests/fixtures_paper.py: the public variable names and shapes, values of the right scale) imported
+    by bss.nets.import_adapnet to that path in `project`, as a user does with the real releases."""
+    from bss.nets.import_adapnet import import_adapnet
+
+    imported = {}
+    for dataset, checkpoint in params["supervise"]["segmentation"].items():
+        if checkpoint == "train" or params["datasets"][dataset]["source"] == "none":
+            continue
+        target = project / checkpoint
+        zip_path = fixtures_paper.write_adapnet_release(releases / dataset, dataset)
+        print(import_adapnet(zip_path, dataset, target.parent), flush=True)
+        if target.name != "seg.pt":
+            (target.parent / "seg.pt").rename(target)
+        shutil.rmtree(releases / dataset)
+        imported[dataset] = target
+    return imported
 
 
 def set_schedule(params: dict, schedule: str, **values) -> None:
@@ -231,18 +255,20 @@ def disk(sizes: dict, paper: dict) -> list[dict]:
 
 
 def markdown(stages: list[dict], disk_rows: list[dict], machine: str, minutes: float, gpu: dict | None,
-             loader: dict[str, float], resolutions: dict[str, str]) -> str:
+             loader: dict[str, float], resolutions: dict[str, str], storages: str = "raw") -> str:
     gib = {}
     for r in disk_rows:
         gib[r["dataset"]] = gib.get(r["dataset"], 0.0) + r["paper_gib"]
     gpu_line = (f"GPU hours from reports/gpu.json ({gpu.get('machine', {}).get('gpu', 'a GPU')}, bf16 where it ran)."
-                if gpu and gpu.get("cuda") else "GPU hours: not measured (no GPU was lent while this was built; "
-                "`make gpu-check` on one writes reports/gpu.json, and a rerun of `make paper-dryrun` fills them in).")
+                if gpu and gpu.get("cuda") else "GPU hours: not measured (reports/gpu.json holds no CUDA run; "
+                "`make gpu-check` on a GPU writes it, and a rerun of `make paper-dryrun` fills them in).")
     lines = ["# The paper's scale: a dry run of every stage at the paper's resolutions, widths and batch sizes", "",
              "Written by `make paper-dryrun` (bench/paper_dryrun.py): `dvc repro` of the whole graph with",
              "profiles/paper.yaml on full-size fixtures in the real datasets' layouts (tests/fixtures_paper.py),",
              f"overriding only step counts ({STEPS} per stage, pose warm-up {POSE_WARMUP_STEPS}), split caps and the "
-             "checkpoint cadence.", f"Machine: {machine}. The whole run took {minutes:.1f} min.", "",
+             "checkpoint cadence. Stage 1 is given the public AdapNet++ checkpoints (release zips in TF's format with the",
+             "public variable names, imported by bss.nets.import_adapnet), so supervise_<ds> trains depth alone.",
+             f"Machine: {machine}. The whole run took {minutes:.1f} min.", "",
              "## Per stage", "",
              f"s/step: the stage's training seconds over its steps ({STEPS}; bootstrap also {POSE_WARMUP_STEPS} pose",
              "warm-up step), the first step's allocator warm-up included. Peak memory: the stage's own process, and",
@@ -258,8 +284,9 @@ def markdown(stages: list[dict], disk_rows: list[dict], machine: str, minutes: f
               "days) at the threads above; preparation and evaluation are extrapolated per item, their fixed costs "
               "(start-up, model loading) included, so they are upper bounds.",
               gpu_line, "", "## Prepared data", "",
-              "Bytes per item measured on the fixtures (gzip-compressed HDF5 shards; fixture images are smooth texture",
-              "plus sensor noise, so real photographs may compress somewhat differently), times the paper's items.", "",
+              f"Bytes per item measured on the fixtures in the profile's storage ({storages}: bss.data.snippets; fixture",
+              "images are smooth texture plus sensor noise, so real photographs may compress somewhat differently),",
+              "times the paper's items.", "",
               "| dataset | split | kind | bytes / item | bytes / frame | paper items | paper GiB |",
               "|---|---|---|---:|---:|---:|---:|"]
     for r in disk_rows:
@@ -290,9 +317,9 @@ def write_csv(path: Path, stages: list[dict]) -> None:
 
 
 def dry_run(work: Path, targets: list[str], edit=None, **fixtures) -> tuple[Path, float]:
-    """Fixtures (`fixtures`: write_all's sizes), project copy and `dvc repro targets` under `work`; `edit(params)`
-    may change the dry run's params further (the reduced test's batch size). Returns (the project copy, seconds
-    of dvc repro)."""
+    """Fixtures (`fixtures`: write_all's sizes), project copy, the public AdapNet++ checkpoints that the paper profile
+    gives stage 1 (import_releases) and `dvc repro targets` under `work`; `edit(params)` may change the dry run's
+    params further (the reduced test's batch size). Returns (the project copy, seconds of dvc repro)."""
     raw = fixtures_paper.write_all(work / "raw", **fixtures)
     project = copy_project(work / "bss")
     paper = yaml.safe_load((ROOT / "profiles" / "paper.yaml").read_text())
@@ -300,6 +327,7 @@ def dry_run(work: Path, targets: list[str], edit=None, **fixtures) -> tuple[Path
     if edit is not None:
         edit(params)
     (project / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    import_releases(project, params, work / "releases")
     return project, run_dvc(project, targets)
 
 
@@ -331,8 +359,9 @@ def write_report(project: Path) -> None:
     machine = f"{rows[0]['machine']}, {rows[0]['cpu_model']}"
     minutes = run_minutes(rows)
     resolutions = {ds: f"{cfg['width']}x{cfg['height']}" for ds, cfg in paper["datasets"].items()}
+    storages = ", ".join(sorted({f"storage {cfg.get('storage', 'raw')}" for cfg in paper["datasets"].values()}))
     REPORT_MD.write_text(markdown(stages, disk(sizes, paper), machine, minutes, gpu, loader_rates(project, paper),
-                                  resolutions))
+                                  resolutions, storages))
     write_csv(REPORT_CSV, stages)
     print(f"paper-dryrun: {REPORT_MD}, {REPORT_CSV} (the run: {minutes:.1f} min)")
 

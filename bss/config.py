@@ -32,6 +32,12 @@ from bss.params_yaml import read_yaml
 
 DATASETS = ("cs", "k", "sn", "sun")
 SOURCES = ("synthetic", "kitti_raw", "cityscapes", "scannet", "sunrgbd")
+# datasets.<ds>.source `none`: the user does not have this dataset; its stages, and those of every experiment
+# that needs it, write "not run" placeholders (bss.not_run) and tabulate marks their rows "not run".
+NOT_AVAILABLE = "none"
+STORAGES = ("raw", "png", "jpeg")  # datasets.<ds>.storage: how prepared shards hold their fields (bss.data.snippets)
+# supervise.segmentation.<ds> `train`: stage 1 trains AdapNet++; otherwise the value names a checkpoint to use.
+TRAIN_SEGMENTATION = "train"
 DEVICES = ("auto", "cpu", "cuda")
 PRECISIONS = ("auto", "fp32", "bf16")  # of the training steps; evaluation is always fp32
 BATCHNORM_MODES = ("frozen", "batch", "reestimate")  # the bootstrapped student's BatchNorm (bss.train.bootstrap)
@@ -201,16 +207,21 @@ LOSS_NAMES = tuple(f.name for f in param_fields(LossWeights))
 
 @dataclass(frozen=True, kw_only=True)
 class DatasetConfig(_Node):
-    source: str = param("synthetic, or the real adapter that reads `root` (bss.data.sources)", one_of(SOURCES))
+    source: str = param("synthetic, the real adapter that reads `root` (bss.data.sources), or none (not available: "
+                        "its experiments are not run)", one_of(SOURCES + (NOT_AVAILABLE,)))
     root: str | None = param("the real dataset's folder; null for synthetic")
     height: int = param("image height the networks see", positive, multiple_of_32)
     width: int = param("image width the networks see", positive, multiple_of_32)
     seed: int = param("seed of the synthetic world (real sources do not use it)", at_least(0))
     splits: dict[str, int] = param("split name -> number of items", positive, nonempty=True)
     options: dict[str, Any] = param("source-specific settings, checked by the source itself")
+    # raw keeps the stand-ins' small frames decode-free; png and jpeg shrink the paper's (reports/scale.md).
+    storage: str = param("prepared shards: raw (gzip arrays), png (images and labels PNG, depth float32 shuffled: "
+                         "lossless) or jpeg (images JPEG q95, labels PNG, depth float16)", one_of(STORAGES),
+                         default="raw")
 
     def problems(self):
-        if self.source != "synthetic" and self.root is None:
+        if self.source not in ("synthetic", NOT_AVAILABLE) and self.root is None:
             yield "root", f"source {self.source!r} reads a real dataset: set root to its folder"
 
 
@@ -266,6 +277,24 @@ class ScheduleConfig(_Node):
     checkpoint_every: int = param("steps between resumable checkpoints", positive)
     log_every: int = param("steps between logged losses", positive)
     workers: int = param("DataLoader worker processes", at_least(0))
+
+
+def segmentation_choice(value) -> str | None:
+    return None if value.strip() else f"expected {TRAIN_SEGMENTATION!r} or a checkpoint path, got {value!r}"
+
+
+@dataclass(frozen=True, kw_only=True)
+class SuperviseConfig(ScheduleConfig):
+    """Stage 1's schedule, and per dataset whether it trains the segmentation network or is given one."""
+
+    segmentation: dict[str, str] = param("per dataset: train (stage 1 trains AdapNet++), or an AdapNet++ checkpoint "
+                                         "inside models/imported/<dataset>/ that stage 1 takes as it is (the paper's "
+                                         "public checkpoints: bss.nets.import_adapnet) while it trains depth alone",
+                                         segmentation_choice, keys=("dataset", DATASETS))
+
+    def segmentation_of(self, dataset: str) -> str:
+        """`train`, or the checkpoint path given for `dataset` (a dataset not listed trains)."""
+        return self.segmentation.get(dataset, TRAIN_SEGMENTATION)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -337,7 +366,7 @@ class Params(_Node):
                         "options (one process per GPU)", launcher)
     datasets: dict[str, DatasetConfig] = param("the datasets by name", keys=("dataset", DATASETS), nonempty=True)
     models: ModelsConfig = param("the three networks")
-    supervise: ScheduleConfig = param("stage 1's schedule")
+    supervise: SuperviseConfig = param("stage 1's schedule, and which segmentation networks it is given")
     bootstrap: BootstrapConfig = param("stage 2's schedule")
     selfsup: PoseScheduleConfig = param("the self-supervised-only ablation's schedule (Table III, from scratch)")
     weights: LossWeights = param("loss weights every experiment inherits")

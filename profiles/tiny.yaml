@@ -13,6 +13,7 @@ launch: python     # the training stages' launcher (dvc.yaml): python, one proce
 datasets:
   # source: synthetic (a rendered stand-in world of the same name) or a real adapter:
   #   kitti_raw | cityscapes | scannet | sunrgbd, reading `root` (see README, "Real datasets").
+  # storage: how prepared shards hold their fields (raw | png | jpeg: params.yaml)
   # splits: number of items per split (labeled frames, 3-frame snippets, test frames, odometry frames;
   #   probe: 3-frame snippets WITH depth and labels for the semantic-consistency diagnostic, never trained on).
   cs:              # Cityscapes stand-in: city streets, 11 classes, busy with cars and pedestrians
@@ -23,6 +24,7 @@ datasets:
     seed: 11
     splits: {train: 8, snippets: 8, test: 4, probe: 2}
     options: {camera: true}
+    storage: raw
   k:               # KITTI stand-in: rural roads, same 11 classes, another look (Cityscapes -> KITTI gap)
     source: synthetic
     root: null
@@ -31,6 +33,7 @@ datasets:
     seed: 12
     splits: {snippets: 8, test: 4, odom_09: 10, odom_10: 10, probe: 2}
     options: {camera: true}
+    storage: raw
   sn:              # ScanNet stand-in: indoor rooms, 20 classes, hand-held camera
     source: synthetic
     root: null
@@ -39,6 +42,7 @@ datasets:
     seed: 13
     splits: {train: 8, snippets: 8, test: 4, probe: 2}
     options: {camera: true}
+    storage: raw
   sun:             # SUN RGB-D stand-in: indoor rooms in another style, 37 classes (19 shared with sn)
     source: synthetic
     root: null
@@ -47,6 +51,7 @@ datasets:
     seed: 14
     splits: {train: 8, test: 4}
     options: {camera: true}
+    storage: raw
 
 models:            # width multipliers: 1.0 is the published architecture (README lists parameter counts)
   # init: a torchvision-format ResNet-50 to start the encoder from: a local .pth, `torchvision` (its ImageNet
@@ -63,6 +68,7 @@ supervise:         # stage 1: depth (L1 on inverse depth) + segmentation (cross-
   checkpoint_every: 2
   log_every: 1
   workers: 0
+  segmentation: {cs: train, sn: train, sun: train}  # per dataset: train, or a checkpoint (params.yaml)
 
 bootstrap:         # stage 2
   steps: 4

@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from bss import not_run
 from bss.config import load_params
 from bss.evaluate.experiment import evaluate_experiment
 from bss.io import write_json
@@ -35,6 +36,12 @@ def main(argv=None) -> dict:
     p.add_argument("--params", default="params.yaml")
     args = p.parse_args(argv)
     params = load_params(args.params)
+    reason = not_run.reason(args.data, args.sup, args.boot, args.selfsup)
+    if reason is not None:
+        not_run.write_placeholders(reason, folders=[args.out, args.figures],
+                                   files=[args.metrics, Path(args.out) / "info.json"])
+        print(f"eval_{args.exp}: not run ({reason})")
+        return {not_run.KEY: reason}
     exp = params.experiment(args.exp)
     metrics, info = evaluate_experiment(
         args.exp, args.data, {"sup": args.sup, "boot": args.boot, "self": args.selfsup}, supervised=exp.supervised,

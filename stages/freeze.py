@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from bss import not_run
 from bss.train.bootstrap import freeze_checkpoint
 
 
@@ -21,6 +22,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", required=True, type=Path, help="output folder for the teacher")
     parser.add_argument("--params", default="params.yaml", type=Path, help="unused (uniform stage interface)")
     args = parser.parse_args(argv)
+    reason = not_run.reason(args.checkpoint)
+    if reason is not None:
+        not_run.write_placeholders(reason, folders=[args.out])
+        print(f"freeze_{args.dataset}: not run ({reason})")
+        return
     freeze_checkpoint(args.checkpoint, args.out, args.dataset)
 
 

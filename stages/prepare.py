@@ -9,7 +9,8 @@ import argparse
 import os
 import time
 
-from bss.config import ConfigError, load_params
+from bss import not_run
+from bss.config import NOT_AVAILABLE, ConfigError, load_params
 from bss.data.snippets import write_prepared
 from bss.data.sources import SOURCES, camera_model
 from bss.report.figures import contact_sheet
@@ -21,13 +22,17 @@ def prepare(dataset: str, params_path, out, figure=None, workers: int | None = N
     if dataset not in params.datasets:
         raise ConfigError(f"{params_path}: no datasets.{dataset}; it has {sorted(params.datasets)}")
     cfg = params.datasets[dataset]
+    if cfg.source == NOT_AVAILABLE:
+        reason = not_run.absent_dataset(dataset)
+        not_run.write_placeholders(reason, folders=[out], figures=[figure])
+        return {"source": cfg.source, "not_run": reason, "splits": {}}
     if cfg.source not in SOURCES:
         raise ConfigError(f"{params_path}: datasets.{dataset}.source {cfg.source!r} has no adapter here; "
                           f"available: {sorted(SOURCES)}")
     classes, splits = SOURCES[cfg.source](dataset, cfg)
     workers = workers or min(2, os.cpu_count() or 1)
     manifest = write_prepared(out, dataset=dataset, source=cfg.source, classes=classes, height=cfg.height,
-                              width=cfg.width, splits=splits, workers=workers, progress=progress,
+                              width=cfg.width, splits=splits, workers=workers, progress=progress, storage=cfg.storage,
                               extra_manifest={"seed": int(cfg.seed), "options": dict(cfg.options or {}),
                                               "root": cfg.root, "camera": camera_model(dataset, cfg)})
     if figure:
@@ -48,6 +53,9 @@ def main(argv=None) -> int:
         manifest = prepare(args.dataset, args.params, args.out, args.figure, args.workers)
     except ConfigError as e:
         raise SystemExit(f"prepare: {e}") from None
+    if "not_run" in manifest:
+        print(f"prepare {args.dataset}: not run ({manifest['not_run']}); placeholders in {args.out}")
+        return 0
     counts = ", ".join(f"{k}={v['count']}" for k, v in manifest["splits"].items())
     print(f"prepared {args.dataset} ({manifest['source']}) -> {args.out}: {counts} in {time.time() - start:.1f}s")
     return 0

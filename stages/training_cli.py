@@ -1,11 +1,13 @@
 """The run skeleton shared by the training stages (supervise, bootstrap, selfsup): parse the stage's own
-arguments and the common ones, load params, train, plot the training curves."""
+arguments and the common ones, load params, train, plot the training curves; or, when an input folder is a
+"not run" placeholder (bss.not_run), write the stage's outputs as placeholders instead."""
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 from typing import Callable, Sequence
 
+from bss import not_run
 from bss.config import Params, load_params
 from bss.cpu_pins import warn_if_unpinned
 from bss.report.figures import plot_training_curves
@@ -28,6 +30,14 @@ def run_training_stage(doc: str, stage_args: Sequence[StageArg],
     parser.add_argument("--params", default="params.yaml", type=Path)
     args = parser.parse_args(argv)
     params = load_params(args.params)
+    inputs = [getattr(args, flag.lstrip("-").replace("-", "_")) for flag, kind, _ in stage_args if kind is Path]
+    reason = not_run.reason(*inputs)
+    if reason is not None:
+        if is_main_process():
+            not_run.write_placeholders(reason, folders=[args.out, args.live, args.live / "plots" / "metrics"],
+                                       files=[args.live / "metrics.json"], figures=[args.curves])
+            print(f"{Path(args.out).name}: not run ({reason}); placeholders in {args.out} and {args.live}")
+        return
     warn_if_unpinned(params.reproducible)
     train(args, params)
     if args.curves and is_main_process():

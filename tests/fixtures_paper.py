@@ -213,6 +213,61 @@ def write_sunrgbd(root: Path) -> Path:
 
 
 # ------------------------------------------------------------------------------------------------- all
+# The public AdapNet++ releases (DeepSceneSeg/AdapNet-pp's README): zip name per dataset, and the checkpoint inside.
+ADAPNET_RELEASES = {"cs": "adapnet++_cityscapes_rgb", "sn": "adapnet++_scannet_rgb", "sun": "adapnet++_sun_rgb"}
+ADAPNET_PREFIX = "model.ckpt-150000"
+ADAPNET_SCOPE = "resnet_v1_50"
+
+
+def fake_public_variables(shapes: dict[str, tuple[int, ...]], seed: int = 0) -> dict[str, np.ndarray]:
+    """Values of the right scale for a finite forward pass: kernels at std 1 / sqrt(fan-in), statistics near the
+    identity, the input BatchNorm's near the 0-255 pixels'."""
+    rng = np.random.default_rng(seed)
+    tensors = {}
+    for name, shape in shapes.items():
+        last = name.rsplit("/", 1)[-1]
+        if last == "weights":
+            value = rng.standard_normal(shape, np.float32) / np.float32(np.sqrt(np.prod(shape[:3])))
+        elif last in ("gamma", "moving_variance"):
+            value = rng.uniform(0.5, 1.5, shape).astype(np.float32)
+        else:
+            value = rng.normal(0.0, 0.1, shape).astype(np.float32)
+        tensors[name] = value
+    tensors[f"{ADAPNET_SCOPE}/conv0/BatchNorm/moving_mean"] += np.float32(128.0)
+    tensors[f"{ADAPNET_SCOPE}/conv0/BatchNorm/moving_variance"] *= np.float32(64.0 ** 2)
+    return tensors
+
+
+def write_adapnet_release(root: Path, dataset: str, tensors: dict[str, np.ndarray] | None = None,
+                          extra: dict[str, np.ndarray] | None = None) -> Path:
+    """A public AdapNet++ release zip for `dataset` under `root`, as the README links them: a folder with TF's
+    `checkpoint` file (a path on the machine that trained), the V2 bundle (.index + .data) and the graph's .meta.
+    `tensors`: the variables (default: fake_public_variables of the public variant's names and shapes), plus
+    `extra` (optimizer slots, counters). Returns the zip's path; the folder stays beside it."""
+    import zipfile
+
+    from bss.data.classes import CLASSES
+    from bss.nets import build_model
+    from bss.nets.adapnet_public_variables import public_variable_shapes
+    from bss.nets.tf_checkpoint import write_checkpoint
+
+    if tensors is None:
+        net = build_model("adapnet", variant="public", num_classes=len(CLASSES[dataset]))
+        tensors = fake_public_variables(public_variable_shapes(net))
+    release = ADAPNET_RELEASES[dataset]
+    folder = root / release
+    write_checkpoint(folder / ADAPNET_PREFIX, {**tensors, **(extra or {})})
+    (folder / "checkpoint").write_text(f'model_checkpoint_path: "/home/trainer/checkpoints/{ADAPNET_PREFIX}"\n'
+                                       f'all_model_checkpoint_paths: "/home/trainer/checkpoints/{ADAPNET_PREFIX}"\n')
+    (folder / f"{ADAPNET_PREFIX}.meta").write_bytes(b"graph")
+    zip_path = root / f"{release}.zip"
+    with zipfile.ZipFile(zip_path, "w", zipfile.ZIP_STORED) as archive:
+        archive.write(folder, f"{release}/")
+        for path in sorted(folder.iterdir()):
+            archive.write(path, f"{release}/{path.name}")
+    return zip_path
+
+
 def write_all(out: Path, kitti_train_frames: int = 8, odometry_frames: int = 11, semantics: int = 2,
               cityscapes_clip: int = 30, indoor: bool = True) -> dict[str, Path]:
     """Every dataset under `out` (without ScanNet and SUN RGB-D unless `indoor`); returns the roots as

@@ -36,7 +36,8 @@ def teacher(tiny_data, tmp_path_factory):
     """supervise_cs -> freeze_cs on tiny data, and tiny k snippets: the inputs of a bootstrap_cs2k run."""
     work = tmp_path_factory.mktemp("determinism")
     cs, k = tiny_data("cs"), tiny_data("k", splits={"snippets": 4}, width=96)
-    stage("supervise")(["--dataset", "cs", "--data", str(cs), "--out", str(work / "sup"), "--live",
+    stage("supervise")(["--dataset", "cs", "--data", str(cs),
+                        "--imported", str(ROOT / "models" / "imported" / "cs"), "--out", str(work / "sup"), "--live",
                         str(work / "live_sup"), "--params", str(TINY)])
     stage("freeze")(["--dataset", "cs", "--checkpoint", str(work / "sup"), "--out", str(work / "frz"),
                      "--params", str(TINY)])

@@ -207,7 +207,7 @@ def test_a_damaged_shard_left_in_partial_is_rendered_again(tmp_path):
 
 # ------------------------------------------------------------------------------------------ stage errors
 @pytest.mark.parametrize("stage, args", [
-    ("supervise", ["--dataset", "cs", "--data", "{tmp}/absent", "--out", "{tmp}/m", "--live", "{tmp}/l"]),
+    ("supervise", ["--dataset", "cs", "--data", "{tmp}/absent", "--imported", "{tmp}/i", "--out", "{tmp}/m", "--live", "{tmp}/l"]),
     ("evaluate", ["--exp", "nope", "--data", "{tmp}/d", "--sup", "{tmp}/s", "--boot", "{tmp}/b", "--out", "{tmp}/e",
                   "--figures", "{tmp}/f", "--metrics", "{tmp}/m.json"]),
 ])

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import torch
 
+import fixtures_paper
 from bss.data.classes import CLASSES
 from bss.nets import AdapNetPPPublic, CheckpointError, build_model, load_model
 from bss.nets.adapnet_public_variables import load_public_variables, public_variable_shapes, public_variables
@@ -19,30 +20,11 @@ from bss.nets.import_adapnet import main
 from bss.nets.tf_checkpoint import TFCheckpointError, write_checkpoint
 from stages.cli import run_main
 
-SCOPE = "resnet_v1_50"
-RELEASE = "adapnet++_cityscapes_rgb"  # the README's Cityscapes RGB zip, void + 11 classes
-PREFIX = "model.ckpt-150000"
+SCOPE = fixtures_paper.ADAPNET_SCOPE
+RELEASE = fixtures_paper.ADAPNET_RELEASES["cs"]  # the README's Cityscapes RGB zip, void + 11 classes
+PREFIX = fixtures_paper.ADAPNET_PREFIX
 EXTRA = {f"{SCOPE}/conv1/weights/Adam": np.zeros((7, 7, 3, 64), np.float32),
          f"{SCOPE}/conv1/weights/Adam_1": np.zeros((7, 7, 3, 64), np.float32), "Global_Step": np.array(150000)}
-
-
-def fake_public_variables(shapes: dict[str, tuple[int, ...]]) -> dict[str, np.ndarray]:
-    """Values of the right scale for a finite forward pass: kernels at std 1 / sqrt(fan-in), statistics near the
-    identity, the input BatchNorm's near the 0-255 pixels'."""
-    rng = np.random.default_rng(0)
-    tensors = {}
-    for name, shape in shapes.items():
-        last = name.rsplit("/", 1)[-1]
-        if last == "weights":
-            value = rng.standard_normal(shape, np.float32) / np.float32(np.sqrt(np.prod(shape[:3])))
-        elif last in ("gamma", "moving_variance"):
-            value = rng.uniform(0.5, 1.5, shape).astype(np.float32)
-        else:
-            value = rng.normal(0.0, 0.1, shape).astype(np.float32)
-        tensors[name] = value
-    tensors[f"{SCOPE}/conv0/BatchNorm/moving_mean"] += np.float32(128.0)
-    tensors[f"{SCOPE}/conv0/BatchNorm/moving_variance"] *= np.float32(64.0 ** 2)
-    return tensors
 
 
 def in_torch_layout(array: np.ndarray) -> np.ndarray:
@@ -55,28 +37,19 @@ def reference():
     """The public variant for cs built and loaded directly, and the TF variables it was loaded from."""
     torch.manual_seed(0)
     net = build_model("adapnet", variant="public", num_classes=len(CLASSES["cs"]))
-    tensors = fake_public_variables(public_variable_shapes(net))
+    tensors = fixtures_paper.fake_public_variables(public_variable_shapes(net))
     load_public_variables(net, tensors)
     return net.eval(), tensors
 
 
 @pytest.fixture(scope="module")
 def release(tmp_path_factory, reference):
-    """The release zip: a folder with TF's `checkpoint` file (a path on the machine that trained), the bundle,
-    and the graph's .meta; also the folder itself."""
+    """The release zip (tests/fixtures_paper.py: the TF bundle, TF's `checkpoint` file and the graph's .meta in a
+    folder) and the folder itself."""
     root = tmp_path_factory.mktemp("release")
-    folder = root / RELEASE
     _, tensors = reference
-    write_checkpoint(folder / PREFIX, {**tensors, **EXTRA})
-    (folder / "checkpoint").write_text(f'model_checkpoint_path: "/home/trainer/checkpoints/{PREFIX}"\n'
-                                       f'all_model_checkpoint_paths: "/home/trainer/checkpoints/{PREFIX}"\n')
-    (folder / f"{PREFIX}.meta").write_bytes(b"graph")
-    zip_path = root / f"{RELEASE}.zip"
-    with zipfile.ZipFile(zip_path, "w", zipfile.ZIP_STORED) as archive:
-        archive.write(folder, f"{RELEASE}/")
-        for path in sorted(folder.iterdir()):
-            archive.write(path, f"{RELEASE}/{path.name}")
-    return zip_path, folder
+    zip_path = fixtures_paper.write_adapnet_release(root, "cs", tensors, EXTRA)
+    return zip_path, root / RELEASE
 
 
 @pytest.fixture(scope="module")

@@ -1,7 +1,10 @@
-"""The paper's configuration end to end (issue 21): cs2k through `dvc repro eval_cs2k` on full-size fixtures in
-the real layouts (tests/fixtures_paper.py) with profiles/paper.yaml: Cityscapes at 768x384 and KITTI at 416x128,
-full-width networks, one step per training stage at batch 1 (the reduced version of `make paper-dryrun`, which
-keeps the paper's batch sizes), then the scale report's figures computed from that run."""
+"""The paper's configuration end to end: `dvc repro` of the whole graph on full-size fixtures of KITTI and Cityscapes
+only, in the real layouts (tests/fixtures_paper.py), with profiles/paper.yaml: Cityscapes at 768x384 and KITTI at
+416x128, full-width networks, stage 1 given the public AdapNet++ checkpoint (a release zip in TF's format, imported),
+one step per training stage at batch 1 (the reduced version of `make paper-dryrun`, which keeps the paper's batch
+sizes). ScanNet and SUN RGB-D are absent (source none), so Tables II-IV hold cs2cs and cs2k and the indoor rows say
+"not run". Then the scale report's figures computed from that run."""
+import json
 import shutil
 import sys
 from pathlib import Path
@@ -11,6 +14,8 @@ import yaml
 
 from bench import paper_dryrun
 from bss.data.snippets import PreparedSplit
+from bss.io import file_sha256
+from bss.nets import load_model
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.skipif(shutil.which("dvc", path=str(Path(sys.executable).parent)) is None,
@@ -20,13 +25,14 @@ pytestmark = pytest.mark.skipif(shutil.which("dvc", path=str(Path(sys.executable
 def _one_step_at_batch_one(params: dict) -> None:
     for schedule in ("supervise", "bootstrap", "selfsup"):
         paper_dryrun.set_schedule(params, schedule, steps=1, batch_size=1, workers=0)
-    paper_dryrun.set_schedule(params, "bootstrap", pose_warmup_steps=0)
+    # The batch's statistics need 2 images (eASPP's pooled branch is 1x1); make paper-dryrun runs batch mode at 4.
+    paper_dryrun.set_schedule(params, "bootstrap", pose_warmup_steps=0, batchnorm="frozen")
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     work = tmp_path_factory.mktemp("paper")
-    project, seconds = paper_dryrun.dry_run(work, ["eval_cs2k"], edit=_one_step_at_batch_one, kitti_train_frames=4,
+    project, seconds = paper_dryrun.dry_run(work, [], edit=_one_step_at_batch_one, kitti_train_frames=4,
                                             odometry_frames=6, cityscapes_clip=5, indoor=False)
     return project
 
@@ -55,10 +61,42 @@ def test_cs2k_runs_at_the_papers_resolution_and_widths(run):
     assert cs[0].images.shape == (3, 384, 768, 3) and k[0].images.shape == (3, 128, 416, 3)
     assert len(cs) == 2 and len(k) == 4  # one target per 5-frame clip at skip 2; frames 1, 2 of both cameras
     rows = {r["stage"]: r for r in paper_dryrun.stage_rows(run)}
-    assert set(rows) == {"prepare_cs", "prepare_k", "supervise_cs", "freeze_cs", "bootstrap_cs2k", "selfsup_k",
-                         "eval_cs2k"}
-    assert all(float(r["peak_rss_mib"]) > 300 for r in rows.values())
+    trained = {"supervise_cs", "bootstrap_cs2cs", "bootstrap_cs2k", "selfsup_k"}
+    assert trained | {"prepare_cs", "prepare_k", "freeze_cs", "eval_cs2cs", "eval_cs2k", "tabulate"} <= set(rows)
+    assert all(float(rows[s]["peak_rss_mib"]) > 300 for s in trained)
     assert rows["supervise_cs"]["train_steps"] == "1" and (run / "reports/metrics/cs2k.json").is_file()
+
+
+def test_stage_one_is_given_the_imported_public_checkpoint_and_trains_depth_alone(run):
+    given = run / "models/imported/cs/seg.pt"
+    config = json.loads((run / "models/supervise_cs/config.json").read_text())
+    assert config["segmentation"]["sha256"] == file_sha256(given)
+    assert config["segmentation"]["extra"]["source"] == "adapnet++_cityscapes_rgb.zip"
+    imported, _ = load_model(given, "adapnet")
+    supervised, meta = load_model(run / "models/supervise_cs/seg.pt", "adapnet")
+    assert meta["cfg"]["variant"] == "public"
+    for (name, a), b in zip(imported.state_dict().items(), supervised.state_dict().values()):
+        assert (a == b).all(), name  # taken as it is: no segmentation step
+    curves = {p.stem for p in (run / "reports/live/supervise_cs/plots/metrics").glob("*.tsv")}
+    assert "depth" in curves and "segmentation" not in curves
+
+
+def test_without_scannet_and_sun_the_tables_hold_cs2cs_and_cs2k_and_mark_the_rest_not_run(run):
+    tables = run / "reports/tables"
+    reason = "not run (datasets.sn.source is none"
+    assert json.loads((run / "reports/metrics/sn2sn.json").read_text()) == {
+        "not_run": "datasets.sn.source is none (the dataset is not available)"}
+    table1 = (tables / "table1.md").read_text()
+    assert f"sn2sn: {reason}" in table1 and "sun2sn: not run (datasets.s" in table1  # sn's video, or sun's labels
+    ours = [[cell.strip() for cell in line.split("|")[5:-1]] for line in table1.splitlines() if line.startswith("| ours")]
+    assert len(ours) == 8 and all(cells and set(cells) == {"not run"} for cells in ours)  # 2 exps x 2 rows x 2 halves
+    table2 = (tables / "table2.md").read_text()
+    assert "not run" not in table2
+    ours = [line for line in table2.splitlines() if line.startswith("| ours")]
+    assert len(ours) == 4 and all("—" not in line.split("|")[5] for line in ours)  # the Mean column is a number
+    table3, table4 = (tables / "table3.md").read_text(), (tables / "table4.md").read_text()
+    assert f"sn2sn: {reason}" in table3 and "real KITTI (kitti_raw)" in table3
+    assert "not run" not in table4 and "Ours, bootstrapped (cs→k)" in table4
 
 
 def test_scale_figures_from_the_run(run):

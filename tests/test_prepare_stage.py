@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from bss.data import synthetic
-from bss.data.snippets import PreparedSplit
+from bss.data.snippets import FORMAT_VERSION, PreparedSplit
 from stages import prepare
 
 
@@ -23,7 +23,7 @@ def test_prepare_writes_manifest_figure_and_is_byte_identical(tmp_path, tiny_par
     assert _run(params, out, figure=fig) == 0
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["source"] == "synthetic" and manifest["dataset"] == "k" and manifest["resolution"] == [32, 96]
-    assert len(manifest["classes"]) == 11 and manifest["format_version"] == 1
+    assert len(manifest["classes"]) == 11 and manifest["format_version"] == FORMAT_VERSION
     assert {k: (v["kind"], v["count"], v["frames"]) for k, v in manifest["splits"].items()} == {
         "snippets": ("snippets", 3, 3), "test": ("frames", 2, 1), "odom_09": ("sequence", 4, 1)}
     assert fig.stat().st_size > 10_000 and not list(fig.parent.glob("*.tmp*"))

@@ -149,7 +149,8 @@ def chain(tiny_data, tmp_path_factory):
     data = tiny_data("cs")
     params = str(ROOT / "profiles" / "tiny.yaml")
     m = work / "models"
-    stage("supervise")(["--dataset", "cs", "--data", str(data), "--out", str(m / "supervise_cs"),
+    stage("supervise")(["--dataset", "cs", "--data", str(data),
+                        "--imported", str(ROOT / "models" / "imported" / "cs"), "--out", str(m / "supervise_cs"),
                         "--live", str(work / "live/supervise_cs"), "--params", params])
     stage("freeze")(["--dataset", "cs", "--checkpoint", str(m / "supervise_cs"), "--out", str(m / "freeze_cs"),
                      "--params", params])
@@ -177,7 +178,8 @@ def test_supervise_writes_checkpoints_config_and_curves(chain):
 
 
 def test_supervise_is_deterministic(chain, tmp_path):
-    stage("supervise")(["--dataset", "cs", "--data", str(chain["data"]), "--out", str(tmp_path / "again"),
+    stage("supervise")(["--dataset", "cs", "--data", str(chain["data"]),
+                        "--imported", str(ROOT / "models" / "imported" / "cs"), "--out", str(tmp_path / "again"),
                         "--live", str(tmp_path / "live"), "--params", str(ROOT / "profiles" / "tiny.yaml")])
     for name in ("depth.pt", "seg.pt"):
         assert same(*states(chain["models"] / "supervise_cs" / name, tmp_path / "again" / name)), name

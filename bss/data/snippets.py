@@ -4,11 +4,22 @@ Layout of a prepared folder::
 
     manifest.json            source, dataset, classes, resolution, splits (count, kind, frames, shards, fields)
     <split>_<k:03d>.h5       one HDF5 shard per split per <= shard_size items, datasets (N = items in shard):
-        images      (N, T, H, W, 3) uint8          chunk = one item, so one item is read without the shard
+        images      (N, T, H, W, 3) uint8 RGB      chunk = one item, so one item is read without the shard
+                    or (N, T) encoded bytes        one PNG or JPEG per frame (storage png, jpeg)
         intrinsics  (N, 3, 3) float32              for (H, W)
         poses       (N, T, 4, 4) float32           camera-to-world, when known
-        depth       (N, T, Hd, Wd) float32 metres  0 = no measurement, padded; depth_size (N, 2) its true size
-        labels      (N, T, H, W) uint8             class index, 255 void
+        depth       (N, T, Hd, Wd) float32 metres  0 = no measurement, padded; depth_size (N, 2) its true size;
+                                                   float16 under storage jpeg
+        labels      (N, T, H, W) uint8             class index, 255 void; or (N, T) PNG bytes (png, jpeg)
+
+Storage (`datasets.<ds>.storage`, STORAGE; recorded in the manifest and in each shard's attributes):
+- raw: every field a gzip-4 array. Lossless, and on the stand-ins' 64x128 frames the fastest to read (a PNG
+  decode made the default graph ~4% slower).
+- png: images and labels PNG (zlib level 1), depth float32 byte-shuffled before gzip. Lossless: a prepared item
+  reads back bit for bit, and trains and evaluates to the same numbers as raw.
+- jpeg: images JPEG quality 95, labels PNG, depth float16 byte-shuffled (relative error <= 2^-11 = 4.9e-4, so an
+  Eigen metric moves by < 1e-4). Lossy within those bounds; at 768x384 a sixth of raw's bytes per snippet, and
+  the loader reads it faster than raw (bench/storage.py, reports/scale.md).
 
 Writing is resumable (finished shards in ``<out_dir>.partial/`` are reused when their items match and every
 item reads back whole) and atomic (``out_dir`` appears only when complete; each shard is written under a name
@@ -43,7 +54,7 @@ from tqdm import tqdm
 
 from bss.io import atomic_write, read_json, write_text_atomic
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: shards record their storage and resolution (1: raw arrays only)
 KINDS = ("frames", "snippets", "sequence")
 FIELDS = ("poses", "depth", "labels")
 MANIFEST = "manifest.json"
@@ -51,6 +62,15 @@ MANIFEST = "manifest.json"
 FRAMES_PER_SHARD = 500
 SNIPPETS_PER_SHARD = 170
 _COMPRESSION = dict(compression="gzip", compression_opts=4, shuffle=False)
+# How each storage holds images, labels and depth (module docstring; bss.config.STORAGES names them).
+STORAGE = {"raw": {"images": "raw", "labels": "raw", "depth": "float32"},
+           "png": {"images": "png", "labels": "png", "depth": "float32 shuffled"},
+           "jpeg": {"images": "jpeg", "labels": "png", "depth": "float16 shuffled"}}
+DEFAULT_STORAGE = "raw"
+JPEG_QUALITY = 95
+PNG_LEVEL = 1  # zlib level of the PNGs: level 3 saved 0.3% of the bytes at 768x384 (bench/storage.py)
+_SHUFFLED = dict(compression="gzip", compression_opts=4, shuffle=True)  # shuffle groups the floats' bytes
+_ENCODED = h5py.vlen_dtype(np.uint8)
 
 
 @dataclass
@@ -127,35 +147,95 @@ def _describe(fn) -> str:
     return f"{getattr(fn, '__module__', '')}.{getattr(fn, '__qualname__', repr(fn))}"
 
 
-def _shard_key(split, kind, items, load, height, width) -> str:
-    text = json.dumps([FORMAT_VERSION, split, kind, height, width, _describe(load), [repr(i) for i in items]])
+def _shard_key(split, kind, items, load, height, width, storage) -> str:
+    text = json.dumps([FORMAT_VERSION, split, kind, height, width, storage, _describe(load),
+                       [repr(i) for i in items]])
     return hashlib.sha256(text.encode()).hexdigest()
 
 
-def _create(f, name, data_shape, dtype, maxshape):
+def _create(f, name, data_shape, dtype, maxshape, compression=_COMPRESSION):
     return f.create_dataset(name, shape=data_shape, maxshape=maxshape, dtype=dtype, chunks=(1,) + data_shape[1:],
-                            track_times=False, **_COMPRESSION)
+                            track_times=False, **compression)
+
+
+def encode_image(a: np.ndarray, codec: str) -> np.ndarray:
+    """(H, W, 3) RGB or (H, W) uint8 -> its PNG or JPEG bytes as a uint8 (n,) array."""
+    if a.ndim == 3:
+        a = cv2.cvtColor(a, cv2.COLOR_RGB2BGR)  # the files hold RGB; cv2 encodes from BGR
+    ext, flags = (".png", [cv2.IMWRITE_PNG_COMPRESSION, PNG_LEVEL]) if codec == "png" else \
+        (".jpg", [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+    ok, buf = cv2.imencode(ext, np.ascontiguousarray(a), flags)
+    if not ok:
+        raise ValueError(f"cv2 could not encode a {a.shape} {a.dtype} array as {codec}")
+    return buf.reshape(-1)
+
+
+def decode_image(buf: np.ndarray, shape: tuple) -> np.ndarray:
+    """Encoded bytes -> the uint8 array of `shape` ((H, W, 3) RGB or (H, W)); ValueError when they are not one."""
+    flag = cv2.IMREAD_COLOR if len(shape) == 3 else cv2.IMREAD_UNCHANGED
+    a = cv2.imdecode(np.asarray(buf, np.uint8), flag)
+    if a is None or a.shape != tuple(shape) or a.dtype != np.uint8:
+        got = "undecodable bytes" if a is None else f"{a.shape} {a.dtype}"
+        raise ValueError(f"stored image: expected a {tuple(shape)} uint8 image, got {got}")
+    return cv2.cvtColor(a, cv2.COLOR_BGR2RGB) if a.ndim == 3 else a
+
+
+def _frames_dataset(f, name, n, T, shape, codec):
+    """The images or labels dataset of a shard: a gzip array (raw), or one encoded image per frame."""
+    if codec == "raw":
+        return _create(f, name, (n, T) + shape, np.uint8, None)
+    return f.create_dataset(name, shape=(n, T), dtype=_ENCODED, track_times=False)
+
+
+def _put_frames(data, i: int, frames: np.ndarray, codec: str) -> None:
+    if codec == "raw":
+        data[i] = frames
+    else:
+        for t, frame in enumerate(frames):
+            data[i, t] = encode_image(frame, codec)
+
+
+def _read_frames(data, j: int, shape: tuple) -> np.ndarray:
+    if h5py.check_vlen_dtype(data.dtype) is None:
+        return data[j]
+    return np.stack([decode_image(buf, shape) for buf in data[j]])
+
+
+def _read_item(f, j: int, fields: dict) -> Sample:
+    """Item j of the open shard `f`, every field decoded to the arrays it was written from."""
+    images = f["images"]
+    H, W = int(f.attrs["height"]), int(f.attrs["width"])
+    depth = None
+    if fields["depth"]:
+        hd, wd = f["depth_size"][j]
+        depth = f["depth"][j, :, :hd, :wd].astype(np.float32, copy=False)
+    return Sample(images=_read_frames(images, j, (H, W, 3)), intrinsics=f["intrinsics"][j],
+                  poses=f["poses"][j] if fields["poses"] else None, depth=depth,
+                  labels=_read_frames(f["labels"], j, (H, W)) if fields["labels"] else None)
 
 
 def _write_shard(job) -> tuple[str, int]:
     """Worker: render/load every item of one shard into a temporary file unique to this writer, read it back
     whole (verify_shard), then rename it to the shard's name (bss.io.atomic_write)."""
-    path, split, kind, items, load, height, width, key = job
+    path, split, kind, items, load, height, width, storage, key = job
 
     def write(tmp: Path) -> None:
-        _fill_shard(tmp, split, items, load, height, width, key)
+        _fill_shard(tmp, split, items, load, height, width, storage, key)
         verify_shard(tmp, key, len(items))
 
     atomic_write(path, write)
     return path, len(items)
 
 
-def _fill_shard(path: Path, split, items, load, height, width, key) -> None:
-    """Write the HDF5 datasets of one shard to `path`.
+def _fill_shard(path: Path, split, items, load, height, width, storage, key) -> None:
+    """Write the HDF5 datasets of one shard to `path`, each field as STORAGE[storage] says.
 
     No chunk cache (rdcc_nbytes=0): each item's chunks reach the file as it is written, so a failed write (full
     disk) raises at that item instead of at close, after rendering every other item into an incomplete file.
     """
+    codecs = STORAGE[storage]
+    depth_dtype = np.float16 if codecs["depth"].startswith("float16") else np.float32
+    depth_compression = _SHUFFLED if codecs["depth"].endswith("shuffled") else _COMPRESSION
     with h5py.File(path, "w", libver="earliest", track_order=False, rdcc_nbytes=0) as f:
         fields = None
         n = len(items)
@@ -166,20 +246,20 @@ def _fill_shard(path: Path, split, items, load, height, width, key) -> None:
             has = tuple(getattr(s, k) is not None for k in FIELDS)
             if fields is None:
                 fields, frames = has, T
-                _create(f, "images", (n, T, height, width, 3), np.uint8, None)
+                _frames_dataset(f, "images", n, T, (height, width, 3), codecs["images"])
                 f.create_dataset("intrinsics", shape=(n, 3, 3), dtype=np.float32, track_times=False)
                 if has[0]:
                     f.create_dataset("poses", shape=(n, T, 4, 4), dtype=np.float32, track_times=False)
                 if has[1]:
                     dmax = s.depth.shape[1:]
-                    _create(f, "depth", (n, T) + dmax, np.float32, (n, T, None, None))
+                    _create(f, "depth", (n, T) + dmax, depth_dtype, (n, T, None, None), depth_compression)
                     f.create_dataset("depth_size", shape=(n, 2), dtype=np.int32, track_times=False)
                 if has[2]:
-                    _create(f, "labels", (n, T, height, width), np.uint8, None)
+                    _frames_dataset(f, "labels", n, T, (height, width), codecs["labels"])
             elif has != fields or T != frames:
                 raise ValueError(f"{where}: every item of a split must have the same frames and fields "
                                  f"({dict(zip(FIELDS, fields))}, T={frames}); got {dict(zip(FIELDS, has))}, T={T}")
-            f["images"][i] = s.images
+            _put_frames(f["images"], i, s.images, codecs["images"])
             f["intrinsics"][i] = np.asarray(s.intrinsics, np.float32)
             if has[0]:
                 f["poses"][i] = np.asarray(s.poses, np.float32)
@@ -188,11 +268,13 @@ def _fill_shard(path: Path, split, items, load, height, width, key) -> None:
                 if hd > dmax[0] or wd > dmax[1]:
                     dmax = (max(dmax[0], hd), max(dmax[1], wd))
                     f["depth"].resize((n, frames) + dmax)
-                f["depth"][i, :, :hd, :wd] = s.depth.astype(np.float32)
+                f["depth"][i, :, :hd, :wd] = s.depth.astype(depth_dtype)
                 f["depth_size"][i] = (hd, wd)
             if has[2]:
-                f["labels"][i] = s.labels
+                _put_frames(f["labels"], i, s.labels, codecs["labels"])
         f.attrs["key"] = key
+        f.attrs["storage"] = storage
+        f.attrs["height"], f.attrs["width"] = height, width
         f.attrs["frames"] = frames
         f.attrs["fields"] = json.dumps(dict(zip(FIELDS, fields)))
 
@@ -210,18 +292,22 @@ def verify_shard(path, key: str, count: int) -> None:
         for name, data in f.items():
             if data.shape[0] != count:
                 raise ValueError(f"{path}: dataset {name!r} has {data.shape[0]} items, expected {count}")
-            for i in range(count):  # one chunk (item) at a time: decompression catches damaged bytes
-                data[i]
+        fields = json.loads(f.attrs["fields"])
+        for i in range(count):  # one item at a time: gzip and image decoding catch damaged bytes
+            _read_item(f, i, fields)
 
 
 def write_prepared(out_dir, *, dataset: str, source: str, classes: Sequence[str], height: int, width: int,
                    splits: dict[str, SplitSource], workers: int = 2, shard_size: int | None = None,
-                   progress: bool = True, extra_manifest: dict | None = None) -> dict:
+                   progress: bool = True, extra_manifest: dict | None = None, storage: str = DEFAULT_STORAGE) -> dict:
     """Write a prepared folder (see the module docstring); returns the manifest.
 
     shard_size: items per shard; default FRAMES_PER_SHARD (T = 1 splits) or SNIPPETS_PER_SHARD.
+    storage: a key of STORAGE, how the shards hold images, labels and depth.
     """
     out_dir = Path(out_dir)
+    if storage not in STORAGE:
+        raise ValueError(f"storage: expected one of {list(STORAGE)}, got {storage!r}")
     if height <= 0 or width <= 0:
         raise ValueError(f"height and width must be positive, got {height}x{width}")
     partial = out_dir.with_name(out_dir.name + ".partial")
@@ -240,7 +326,7 @@ def write_prepared(out_dir, *, dataset: str, source: str, classes: Sequence[str]
             chunk = items[k * size:(k + 1) * size]
             name = f"{split}_{k:03d}.h5"
             plan[split][2].append(name)
-            key = _shard_key(split, src.kind, chunk, src.load, height, width)
+            key = _shard_key(split, src.kind, chunk, src.load, height, width, storage)
             path = partial / name
             if path.exists():
                 try:
@@ -249,7 +335,7 @@ def write_prepared(out_dir, *, dataset: str, source: str, classes: Sequence[str]
                 except (OSError, KeyError, ValueError):
                     pass  # other items, or cut short: render it again
                 path.unlink()
-            jobs.append((str(path), split, src.kind, chunk, src.load, height, width, key))
+            jobs.append((str(path), split, src.kind, chunk, src.load, height, width, storage, key))
     total = sum(len(j[3]) for j in jobs)
     bar = tqdm(total=total, desc=f"prepare {dataset}", unit="item", disable=not progress)
     if workers > 1 and len(jobs) > 1:
@@ -262,7 +348,8 @@ def write_prepared(out_dir, *, dataset: str, source: str, classes: Sequence[str]
             bar.update(_write_shard(job)[1])
     bar.close()
     manifest = {"format_version": FORMAT_VERSION, "dataset": dataset, "source": source, "classes": list(classes),
-                "resolution": [int(height), int(width)], "splits": {}}
+                "resolution": [int(height), int(width)], "storage": {"name": storage, **STORAGE[storage]},
+                "splits": {}}
     for split, (kind, count, shards) in plan.items():
         _, frames, fields = _shard_meta(partial / shards[0])
         manifest["splits"][split] = {"kind": kind, "count": count, "frames": frames, "shards": shards,
@@ -358,14 +445,7 @@ class PreparedSplit:
         k = int(np.searchsorted(self.offsets, i, side="right") - 1)
         j = i - int(self.offsets[k])
         with self._reading(self.shards[k]):
-            f = self._file(k)
-            depth = None
-            if self.fields["depth"]:
-                hd, wd = f["depth_size"][j]
-                depth = f["depth"][j, :, :hd, :wd]
-            return Sample(images=f["images"][j], intrinsics=f["intrinsics"][j],
-                          poses=f["poses"][j] if self.fields["poses"] else None, depth=depth,
-                          labels=f["labels"][j] if self.fields["labels"] else None)
+            return _read_item(self._file(k), j, self.fields)
 
     def __getstate__(self):
         state = dict(self.__dict__)

@@ -54,4 +54,6 @@ def camera_report(params: Params, count: int = SNIPPETS) -> tuple[dict, list]:
         frames = [image for a, b in zip(clean[:SHEET_SNIPPETS], shot[:SHEET_SNIPPETS])
                   for image in (a.images[1], b.images[1])]
         rows.append((f"datasets.{ds}\nperfect | {world}'s camera", frames))
+    if not rows:  # only real (or absent) datasets, as in the paper profile: no stand-in camera to check
+        rows.append(("no synthetic dataset:\nno stand-in camera", [np.zeros((64, 128, 3), np.uint8)]))
     return report, rows

@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 import torch
 
-from bss.config import ConfigError, Params
+from bss.config import NOT_AVAILABLE, ConfigError, Params
 from bss.data import synthetic, trajectories
 from bss.data.synthetic import OutdoorWorld, intrinsics, render_radiance
 from bss.data.synthetic import camera as cameras
@@ -158,7 +158,8 @@ def stand_in_report(params: Params, dataset: str) -> tuple[dict, list]:
     if cfg is not None and cfg.source != "synthetic":
         h, w = cfg.height, cfg.width
         return ({"dataset": dataset, "source": cfg.source, "stand_in": False},
-                [(f"datasets.{dataset} is real\n({cfg.source}): no stand-in", [np.zeros((h, w, 3), np.uint8)])])
+                [(f"datasets.{dataset} is {'not available' if cfg.source == NOT_AVAILABLE else 'real'}\n"
+                  f"({cfg.source}): no stand-in", [np.zeros((h, w, 3), np.uint8)])])
     if cfg is None or (cfg.options or {}).get("world", dataset) not in synthetic.OUTDOOR:
         raise ConfigError(f"{params.path}: datasets.{dataset} must be a synthetic road world (k or cs)")
     world_name = (cfg.options or {}).get("world", dataset)

@@ -285,3 +285,10 @@ def image_rows(rows: list[tuple[str, list[np.ndarray]]], png_path: str | Path, t
     fig.subplots_adjust(left=caption_in / width, right=0.99, top=1 - TITLE_IN / height, bottom=0.01, wspace=0.03,
                         hspace=0.06)
     _save(fig, png_path)
+
+
+def not_run_figure(png_path: str | Path, reason: str) -> None:
+    """A small PNG that stands where a stage's figure would be when the stage was not run (bss.not_run)."""
+    fig = plt.figure(figsize=(6.0, 1.2))
+    fig.text(0.5, 0.5, f"not run: {reason}", ha="center", va="center", wrap=True, fontsize=9)
+    _save(fig, png_path)

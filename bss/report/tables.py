@@ -6,6 +6,7 @@ Tables III and IV add rows of trivial predictors (bss.evaluate.baselines: consta
 velocity) scored by the same protocol, so a reader sees whether a network learned anything.
 Each table also says which data made our numbers (synthetic stand-in or real dataset, resolution, widths).
 CSV cells are numbers (deltas signed, empty where a value is missing); Markdown cells are formatted text.
+An experiment that was not run (its dataset's source is none: bss.not_run) keeps its rows, "not run" in each cell.
 """
 from __future__ import annotations
 
@@ -19,9 +20,11 @@ import pandas as pd
 from bss.data.classes import CITYSCAPES_11, SCANNET_20
 from bss.evaluate import class_slug  # no torch import: tabulate reads JSON only
 from bss.io import read_json, write_text_atomic
+from bss.not_run import metrics_reason
 from bss.report import paper_results as paper
 
 MISSING = "—"
+NOT_RUN = "not run"
 DATASET_NAMES = {"cs": "Cityscapes", "k": "KITTI", "sn": "ScanNet", "sun": "SUN RGB-D"}
 DEPTH_HEADERS = {"abs_rel": "Abs Rel", "sq_rel": "Sq Rel", "rmse": "RMSE", "rmse_log": "RMSE log",
                  "a1": "δ<1.25", "a2": "δ<1.25²", "a3": "δ<1.25³", "scale": "Scale"}
@@ -42,14 +45,25 @@ class Table:
 
 
 def load_reports(metrics_dir: str | Path, info_dir: str | Path) -> dict[str, dict]:
-    """{exp: {"metrics": {...}, "info": {...}}} from <metrics_dir>/<exp>.json and <info_dir>/<exp>/info.json."""
+    """{exp: {"metrics": {...}, "info": {...}}} from <metrics_dir>/<exp>.json and <info_dir>/<exp>/info.json;
+    an experiment that was not run has empty metrics and info and "not_run": the reason."""
     reports = {}
     for path in sorted(Path(metrics_dir).glob("*.json")):
         exp = path.stem
+        metrics = read_json(path, "metrics file")
+        reason = metrics_reason(metrics)
+        if reason is not None:
+            reports[exp] = {"metrics": {}, "info": {}, "not_run": reason}
+            continue
         info_path = Path(info_dir) / exp / "info.json"
         info = read_json(info_path, "evaluation info file") if info_path.is_file() else {}
-        reports[exp] = {"metrics": read_json(path, "metrics file"), "info": info}
+        reports[exp] = {"metrics": metrics, "info": info}
     return reports
+
+
+def _missing(reports: dict, exp: str) -> str:
+    """What an empty cell of our rows says: "not run" for an experiment that was not, else MISSING."""
+    return NOT_RUN if "not_run" in reports.get(exp, {}) else MISSING
 
 
 def describe_data(exp: str, info: dict) -> str:
@@ -121,14 +135,15 @@ def _iou_rows(reports, exp, classes, published, sup, self_, test, digits=1):
     for source, boot_data, kind, values in rows:
         head = {"numbers": source, "Sup.": sup, "Self.": boot_data, "Test": test}
         csv_rows.append({**head, "kind": kind, **{_header(k): _num(values.get(k), digits) for k in keys}})
-        na = "n/a" if source == "paper" else MISSING
+        na = "n/a" if source == "paper" else _missing(reports, exp)
         md_rows.append({**head, **{_header(k): _fmt(values.get(k), digits, signed=(kind == "delta"), na=na)
                                    for k in keys}})
     return csv_rows, md_rows
 
 
 def _made_from(reports, exps, paper_line):
-    lines = [describe_data(e, reports[e]["info"]) if e in reports else f"{e}: not evaluated (no metrics file)"
+    lines = [f"{e}: not run ({reports[e]['not_run']})" if "not_run" in reports.get(e, {}) else
+             describe_data(e, reports[e]["info"]) if e in reports else f"{e}: not evaluated (no metrics file)"
              for e in exps]
     return [f"ours — {line}" for line in lines] + [f"paper — {paper_line}"]
 
@@ -175,10 +190,10 @@ def table3(reports: dict) -> Table:
     cols = paper.DEPTH_COLUMNS
     csv_rows, md_rows = [], []
 
-    def add(method, source, sup, self_, values):
+    def add(method, source, sup, self_, values, missing=MISSING):
         head = {"numbers": source, "Method": method, "Sup.": sup, "Self.": self_}
         csv_rows.append({**head, **{DEPTH_HEADERS[c]: _num(values.get(c), 3) for c in cols}})
-        na = "n/a" if source == "paper" else MISSING
+        na = "n/a" if source == "paper" else missing
         md_rows.append({**head, **{DEPTH_HEADERS[c]: _fmt(values.get(c), 2 if c == "scale" else 3, na=na)
                                    for c in cols}})
 
@@ -191,9 +206,10 @@ def table3(reports: dict) -> Table:
         metrics = report["metrics"] if report else {}
         # Trained on nothing, so Sup. and Self. stay empty and the label names the test set it was scored on.
         add(f"Constant depth, median-scaled ({_TABLE3_TEST[exp]} test, {size})", "ours", "", "",
-            {c: metrics.get(f"const_{c}") for c in cols})
+            {c: metrics.get(f"const_{c}") for c in cols}, _missing(reports, exp))
         for model, sup, self_ in rows:
-            add(f"Ours ({size})", "ours", sup, self_, {c: metrics.get(f"{model}_{c}") for c in cols})
+            add(f"Ours ({size})", "ours", sup, self_, {c: metrics.get(f"{model}_{c}") for c in cols},
+                _missing(reports, exp))
             add(f"Paper ({paper.TABLE3_RESOLUTION[exp]})", "paper", sup, self_, paper.TABLE3[exp][model])
     return Table("table3", "Table III — depth (Eigen protocol; median scaling per image)", pd.DataFrame(csv_rows),
                  _markdown(pd.DataFrame(md_rows)), _made_from(reports, list(_TABLE3_ROWS), paper.PAPER_DATA["table3"]))
@@ -204,12 +220,12 @@ def table4(reports: dict) -> Table:
     constant-velocity baselines below our pose nets."""
     csv_rows, md_rows = [], []
 
-    def add(method, source, values):
+    def add(method, source, values, missing=MISSING):
         csv_rows.append({"numbers": source, "Method": method,
                          **{f"Seq. {s} {stat}": _num(values[s][i], 4) if values[s] else None
                             for s in ("09", "10") for i, stat in enumerate(("mean", "std"))}})
         md_rows.append({"numbers": source, "Method": method,
-                        **{f"Seq. {s}": f"{values[s][0]:.3f} ± {values[s][1]:.3f}" if values[s] else MISSING
+                        **{f"Seq. {s}": f"{values[s][0]:.3f} ± {values[s][1]:.3f}" if values[s] else missing
                            for s in ("09", "10")}})
 
     for method, values in paper.TABLE4.items():
@@ -221,7 +237,7 @@ def table4(reports: dict) -> Table:
         for seq in ("09", "10"):
             mean, std = metrics.get(f"{model}_ate{seq}_mean"), metrics.get(f"{model}_ate{seq}_std")
             values[seq] = (mean, std) if mean is not None and std is not None else None
-        add(label, "ours", values)
+        add(label, "ours", values, _missing(reports, "cs2k"))
     sequences = reports.get("cs2k", {}).get("info", {}).get("odometry", {}).get("sequences", {})
     frames = ", ".join(f"seq. {seq}: {v['frames']} frames" for seq, v in sorted(sequences.items()))
     note = ("ours: PoseNet sees 3 frames, 5-frame snippets chain windows (0,1,2) and (2,3,4); "

@@ -12,10 +12,11 @@ Choices (the paper names the losses, not these details):
   mean over labelled pixels (the public code divides by all pixels; with void ignored this only rescales).
 - The two networks share no parameters, so their losses are simply added (Adam's per-parameter step makes a
   relative weight nearly irrelevant).
+- Given a segmentation checkpoint (`supervise.segmentation.<ds>`, the paper's public AdapNet++), stage 1 trains
+  depth alone and takes that network, unchanged, as its supervised segmentation network (and so the teacher's).
 """
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 from typing import Mapping
 
@@ -23,10 +24,10 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from bss.config import NetConfig, ScheduleConfig
+from bss.config import TRAIN_SEGMENTATION, NetConfig, ScheduleConfig, as_mapping
 from bss.data.classes import CLASSES, VOID
 from bss.data.snippets import MANIFEST, PreparedSplit, SnippetDataset, read_manifest
-from bss.nets import build_model, save_model
+from bss.nets import CheckpointError, build_model, load_model, save_model
 from bss.nets.adapnet import LOSS_WEIGHTS
 from bss.nets.dispnet import MAX_DEPTH
 from bss.train.loop import (TrainResult, close_runtime, config_fingerprint, file_record, file_sha256, finish_state,
@@ -99,10 +100,30 @@ def supervised_loss(nets: Mapping[str, nn.Module], batch: dict) -> tuple[torch.T
     return depth + seg, {"depth": depth, "segmentation": seg}
 
 
+def depth_only_loss(nets: Mapping[str, nn.Module], batch: dict) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """supervised_loss without segmentation: nets {"depth"} (stage 1 given its segmentation network)."""
+    images = batch["images"][:, 0]
+    disps = nets["depth"](images).disps
+    with in_fp32(images.device):
+        depth = depth_l1_loss(list(disps), batch["depth"][:, 0])
+    return depth, {"depth": depth}
+
+
+def given_segmentation(path: str | Path, cfg: dict, classes: list[str]) -> tuple[nn.Module, dict]:
+    """The AdapNet++ checkpoint at `path`, which must be of models.adapnet's structure (`cfg`) and of `classes`
+    where it records them; (net, its load_model meta). CheckpointError naming the file otherwise."""
+    net, meta = load_model(path, "adapnet", cfg)
+    recorded = meta["extra"].get("classes")
+    if recorded is not None and list(recorded) != classes:
+        raise CheckpointError(f"{path}: segments the classes {list(recorded)}, but the prepared data has {classes}")
+    return net, meta
+
+
 def run(*, dataset: str, data_dir: str | Path, out_dir: str | Path, live_dir: str | Path | None,
         schedule: ScheduleConfig, dispnet: NetConfig, adapnet: NetConfig, seed: int, device: str = "auto",
-        precision: str = "auto", progress: bool = True) -> TrainResult:
-    """Stage supervise_<dataset>: train DispNet and AdapNet++ on the "train" split of `data_dir`.
+        precision: str = "auto", segmentation: str | Path = TRAIN_SEGMENTATION, progress: bool = True) -> TrainResult:
+    """Stage supervise_<dataset>: train DispNet and AdapNet++ on the "train" split of `data_dir`; with
+    `segmentation` a checkpoint path instead of `train`, DispNet alone, and that AdapNet++ becomes seg.pt.
 
     Writes <out>/depth.pt, <out>/seg.pt (bss.nets checkpoints), <out>/config.json (resolved config) and
     <out>.state/last.pt (resume state, removed once the run completes); dvclive curves of loss, depth, segmentation under `live_dir`.
@@ -113,10 +134,12 @@ def run(*, dataset: str, data_dir: str | Path, out_dir: str | Path, live_dir: st
         raise ValueError(f"{data_dir}: prepared with classes {classes}, but dataset {dataset!r} has "
                          f"{list(CLASSES[dataset])}; pass the data prepared for {dataset}")
     data = SnippetDataset(data_dir, "train", augment=True, scale_max=schedule.scale_max, seed=seed)
-    missing = [key for key in ("depth", "labels") if key not in data[0]]
+    train_seg = str(segmentation) == TRAIN_SEGMENTATION
+    needed = ("depth", "labels") if train_seg else ("depth",)
+    missing = [key for key in needed if key not in data[0]]
     if missing:
         raise ValueError(f"{data_dir}: split 'train' has no {' and no '.join(missing)} at image size; the "
-                         f"supervised stage needs per-pixel depth and labels")
+                         f"supervised stage needs per-pixel {' and '.join(needed)}")
     runtime = init_runtime(device, precision)
     try:
         torch.manual_seed(seed)
@@ -124,20 +147,27 @@ def run(*, dataset: str, data_dir: str | Path, out_dir: str | Path, live_dir: st
         seg_cfg = {"num_classes": len(classes), "width": adapnet.width, "dropout": adapnet.dropout,
                    "variant": adapnet.variant}
         depth = build_model("dispnet", **depth_cfg, init=dispnet.init)
-        seg = build_model("adapnet", **seg_cfg, init=adapnet.init)
+        if train_seg:
+            seg, seg_record = build_model("adapnet", **seg_cfg, init=adapnet.init), "trained here"
+        else:
+            seg, given = given_segmentation(segmentation, seg_cfg, classes)
+            seg_record = {**file_record(segmentation), "extra": {k: v for k, v in given["extra"].items()
+                                                               if k in ("source", "sha256", "dataset", "variant")}}
+        nets = {"depth": depth, "seg": seg} if train_seg else {"depth": depth}
         config = {
             "stage": f"supervise_{dataset}", "dataset": dataset, "data": str(data_dir), "classes": classes,
             "data_manifest_sha256": file_sha256(data_dir / MANIFEST), "camera": read_manifest(data_dir).get("camera"),
             "models": {"dispnet": depth_cfg, "adapnet": seg_cfg},
-            "init": {"dispnet": file_record(dispnet.init), "adapnet": file_record(adapnet.init)},
-            "schedule": dataclasses.asdict(schedule), "seed": seed, "world_size": runtime.world_size,
+            "init": {"dispnet": file_record(dispnet.init), "adapnet": file_record(adapnet.init) if train_seg else None},
+            "segmentation": seg_record,
+            "schedule": as_mapping(schedule), "seed": seed, "world_size": runtime.world_size,
             "losses": {"depth": "L1 on inverse depth, 4 scales upsampled to the label size, depth 0 masked",
                        "segmentation": f"cross-entropy, void ignored, main + aux weights {list(LOSS_WEIGHTS)}"},
             "optimizer": "Adam", "batchnorm": "train mode", "dropout": adapnet.dropout,
         }
         if runtime.is_main:
             write_json(out_dir / "config.json", {**config, **run_record(runtime, schedule.workers)})
-        result = train({"depth": depth, "seg": seg}, supervised_loss, data, steps=schedule.steps,
+        result = train(nets, supervised_loss if train_seg else depth_only_loss, data, steps=schedule.steps,
                        batch_size=schedule.batch_size, lr=schedule.lr, seed=seed, state_dir=state_dir_for(out_dir),
                        checkpoint_every=schedule.checkpoint_every, log_every=schedule.log_every,
                        live_dir=live_dir, workers=schedule.workers, runtime=runtime,
@@ -147,7 +177,8 @@ def run(*, dataset: str, data_dir: str | Path, out_dir: str | Path, live_dir: st
             # The camera its depth is metric for: stage 2 sees the teacher's depth through the snippets' camera.
             focal = PreparedSplit(data_dir, "train").median_focal()
             save_model(out_dir / "depth.pt", depth, "dispnet", depth_cfg, {**extra, FOCAL_KEY: focal})
-            save_model(out_dir / "seg.pt", seg, "adapnet", seg_cfg, {**extra, "classes": classes})
+            seg_extra = {**extra, "classes": classes, **({} if train_seg else {"given": seg_record})}
+            save_model(out_dir / "seg.pt", seg, "adapnet", seg_cfg, seg_extra)
             finish_state(state_dir_for(out_dir))
         return result
     finally:
