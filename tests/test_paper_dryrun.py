@@ -25,8 +25,7 @@ pytestmark = pytest.mark.skipif(shutil.which("dvc", path=str(Path(sys.executable
 def _one_step_at_batch_one(params: dict) -> None:
     for schedule in ("supervise", "bootstrap", "selfsup"):
         paper_dryrun.set_schedule(params, schedule, steps=1, batch_size=1, workers=0)
-    # The batch's statistics need 2 images (eASPP's pooled branch is 1x1); make paper-dryrun runs batch mode at 4.
-    paper_dryrun.set_schedule(params, "bootstrap", pose_warmup_steps=0, batchnorm="frozen")
+    paper_dryrun.set_schedule(params, "bootstrap", pose_warmup_steps=0)
 
 
 @pytest.fixture(scope="module")

@@ -209,3 +209,49 @@ def test_read_manifest_errors(tmp_path):
     (tmp_path / "manifest.json").write_text('{"format_version": 0}')
     with pytest.raises(ValueError, match="format_version 0"):
         snippets.read_manifest(Path(tmp_path))
+
+
+def smooth_load(ref):
+    """A 3-frame item whose images are smooth (as photographs are, where JPEG's error is small) plus mild noise."""
+    rng = np.random.default_rng(ref)
+    v, u = np.mgrid[0:H, 0:W].astype(np.float32)
+    base = np.stack([u * 7, v * 11, (u + v) * 4], -1) + 40
+    images = np.stack([np.clip(base + t * 3 + rng.normal(0, 2, base.shape), 0, 255) for t in range(3)])
+    return Sample(images=images.astype(np.uint8), intrinsics=np.eye(3, dtype=np.float32), poses=None,
+                  depth=rng.uniform(0.5, 80.0, (3, H, W)).astype(np.float32),
+                  labels=rng.integers(0, 3, (3, H, W), dtype=np.uint8))
+
+
+@pytest.mark.parametrize("storage", ["png", "jpeg"])
+def test_each_storage_reads_back_within_its_bounds_and_records_itself(tmp_path, storage):
+    splits = {"snippets": SplitSource("snippets", [0, 1], smooth_load),
+              "train": SplitSource("frames", list(range(4)), functools.partial(fake_load, 1))}
+    manifest = write_prepared(tmp_path / storage, dataset="toy", source="synthetic", classes=("a", "b", "c"),
+                              height=H, width=W, splits=splits, progress=False, workers=1, storage=storage)
+    assert manifest["storage"] == {"name": storage, **snippets.STORAGE[storage]}
+    with h5py.File(tmp_path / storage / "snippets_000.h5") as f:
+        assert f.attrs["storage"] == storage and h5py.check_vlen_dtype(f["images"].dtype) == np.uint8
+        assert h5py.check_vlen_dtype(f["labels"].dtype) == np.uint8  # PNG labels in both
+        assert f["depth"].dtype == (np.float16 if storage == "jpeg" else np.float32) and f["depth"].shuffle
+    for split, load in (("snippets", smooth_load), ("train", functools.partial(fake_load, 1))):
+        data = PreparedSplit(tmp_path / storage, split)
+        for i in range(len(data)):
+            got, want = data[i], load(i)
+            np.testing.assert_array_equal(got.labels, want.labels)
+            assert got.depth.dtype == np.float32 and got.images.dtype == np.uint8
+            if storage == "png":  # lossless: bit for bit
+                np.testing.assert_array_equal(got.images, want.images)
+                np.testing.assert_array_equal(got.depth, want.depth)
+            else:  # float16 depth: half a step, 2^-11 relative; JPEG q95 on smooth images: above 38 dB
+                assert np.abs(got.depth / want.depth - 1).max() <= 2.0 ** -11
+                if split == "snippets":
+                    mse = np.mean((got.images.astype(np.float64) - want.images) ** 2)
+                    assert 10 * np.log10(255.0 ** 2 / mse) > 38
+
+
+def test_an_unknown_storage_or_a_format_1_folder_is_refused(tmp_path):
+    with pytest.raises(ValueError, match=r"storage: expected one of \['raw', 'png', 'jpeg'\], got 'tiff'"):
+        _write(tmp_path / "toy", storage="tiff")
+    (tmp_path / "manifest.json").write_text('{"format_version": 1}')
+    with pytest.raises(ValueError, match="format_version 1, expected 2; prepare the dataset again"):
+        snippets.read_manifest(tmp_path)

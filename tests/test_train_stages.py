@@ -12,6 +12,7 @@ import torch
 from torch import nn
 
 from bss.config import load_params
+from conftest import write_params
 from bss.data.classes import CLASSES
 from bss.data.snippets import FORMAT_VERSION, PreparedSplit, SnippetDataset, snippet_frame_batches
 from bss.losses import RECON_TERMS, TERM_NAMES, reconstruction_errors
@@ -476,3 +477,46 @@ def test_smoothness_scaling_names_a_dataset_without_a_paper_resolution(tmp_path)
     _write_manifest(tmp_path, "xx", 128)
     with pytest.raises(ValueError, match=r"manifest.json: dataset 'xx' has no paper resolution"):
         smoothness_at_resolution(TINY.resolved_weights("cs2k"), tmp_path)
+
+
+# ------------------------------------------------------------------- stage 1 given its segmentation network
+def test_supervise_given_a_segmentation_checkpoint_trains_depth_alone(chain, tmp_path):
+    imported = tmp_path / "imported" / "cs"
+    imported.mkdir(parents=True)
+    given = imported / "seg.pt"
+    given.write_bytes((chain["models"] / "supervise_cs" / "seg.pt").read_bytes())
+    params = write_params(tmp_path / "params.yaml", {"supervise.segmentation": {"cs": str(given)}})
+    out, live = tmp_path / "sup", tmp_path / "live"
+    stage("supervise")(["--dataset", "cs", "--data", str(chain["data"]), "--imported", str(imported),
+                        "--out", str(out), "--live", str(live), "--params", str(params)])
+    assert same(*states(given, out / "seg.pt"))  # taken as it is
+    assert not same(*states(chain["models"] / "supervise_cs" / "depth.pt", out / "depth.pt"))
+    config = json.loads((out / "config.json").read_text())
+    assert config["segmentation"]["sha256"] == file_sha256(given) and config["init"]["adapnet"] is None
+    assert load_model(out / "seg.pt")[1]["extra"]["given"]["sha256"] == file_sha256(given)
+    assert terms_logged(live) == {"loss", "depth"}
+
+
+def test_a_given_checkpoint_outside_the_tracked_folder_or_missing_is_one_error(chain, tmp_path):
+    imported = tmp_path / "imported" / "cs"
+    imported.mkdir(parents=True)
+    args = ["--dataset", "cs", "--data", str(chain["data"]), "--imported", str(imported), "--out", str(tmp_path / "o"),
+            "--live", str(tmp_path / "l")]
+    outside = chain["models"] / "supervise_cs" / "seg.pt"
+    params = write_params(tmp_path / "outside.yaml", {"supervise.segmentation": {"cs": str(outside)}})
+    with pytest.raises(ValueError, match=r"supervise\.segmentation\.cs: .* lies outside .*imported/cs/, the folder"):
+        stage("supervise")(args + ["--params", str(params)])
+    params = write_params(tmp_path / "missing.yaml", {"supervise.segmentation": {"cs": str(imported / "seg.pt")}})
+    with pytest.raises(ValueError, match=r"seg\.pt: no such checkpoint file"):
+        stage("supervise")(args + ["--params", str(params)])
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_given_checkpoint_of_other_classes_names_the_file(chain, tmp_path):
+    imported = tmp_path / "imported" / "cs"
+    given = imported / "seg.pt"
+    save_model(given, nets(num_classes=20)["seg"], "adapnet", {"num_classes": 20, "width": W.adapnet.width})
+    params = write_params(tmp_path / "params.yaml", {"supervise.segmentation": {"cs": str(given)}})
+    with pytest.raises(CheckpointError, match=r"seg\.pt: holds adapnet with num_classes=20, expected num_classes=11"):
+        stage("supervise")(["--dataset", "cs", "--data", str(chain["data"]), "--imported", str(imported),
+                            "--out", str(tmp_path / "o"), "--live", str(tmp_path / "l"), "--params", str(params)])
