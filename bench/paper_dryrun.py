@@ -216,6 +216,10 @@ def extrapolate(rows: list[dict], sizes: dict, paper: dict, gpu: dict | None) ->
         elif kind in ("prepare", "eval"):  # seconds per item (fixed costs included) x the paper's items
             name = stage.split("_", 1)[1]
             dataset = name if kind == "prepare" else paper["experiments"][name]["test"]
+            if dataset not in sizes:  # its source is none: the stage wrote "not run" placeholders
+                row["cpu_hours_paper"] = "not run"
+                out.append(row)
+                continue
             splits = [s for s in sizes[dataset] if kind == "prepare" or s not in TRAINING_SPLITS]
             done = sum(sizes[dataset][s]["items"] for s in splits)
             total = sum(paper_items(paper, dataset, s) for s in splits)
@@ -279,7 +283,7 @@ def markdown(stages: list[dict], disk_rows: list[dict], machine: str, minutes: f
     for r in stages:
         lines.append(f"| {r['stage']} | {r['wall_s']:.1f} | {r['train_steps']} | {r['cpu_threads']} | {r['s_per_step']} | "
                      f"{r['peak_rss_mib']} | {r['worker_peak_rss_mib']} | {r['cpu_hours_paper']} | {r['gpu_hours_paper']} |")
-    cpu_total = sum(float(r["cpu_hours_paper"]) for r in stages if r["cpu_hours_paper"] != "")
+    cpu_total = sum(r["cpu_hours_paper"] for r in stages if isinstance(r["cpu_hours_paper"], float))
     lines += ["", f"The paper profile on this CPU, every stage: about {cpu_total:,.0f} hours ({cpu_total / 24:,.0f} "
               "days) at the threads above; preparation and evaluation are extrapolated per item, their fixed costs "
               "(start-up, model loading) included, so they are upper bounds.",

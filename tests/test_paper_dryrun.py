@@ -108,6 +108,7 @@ def test_scale_figures_from_the_run(run):
     assert supervise["cpu_hours_paper"] == pytest.approx(supervise["s_per_step"] * paper["supervise"]["steps"] / 3600,
                                                          rel=0.01)
     assert supervise["gpu_hours_paper"] == "not measured"
+    assert stages["prepare_sn"]["cpu_hours_paper"] == stages["eval_sn2sn"]["cpu_hours_paper"] == "not run"
     disk = {(r["dataset"], r["split"]): r for r in paper_dryrun.disk(sizes, paper)}
     assert disk[("cs", "snippets")]["paper_items"] == 2975 * 26
 
