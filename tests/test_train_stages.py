@@ -490,7 +490,9 @@ def test_supervise_given_a_segmentation_checkpoint_trains_depth_alone(chain, tmp
     stage("supervise")(["--dataset", "cs", "--data", str(chain["data"]), "--imported", str(imported),
                         "--out", str(out), "--live", str(live), "--params", str(params)])
     assert same(*states(given, out / "seg.pt"))  # taken as it is
-    assert not same(*states(chain["models"] / "supervise_cs" / "depth.pt", out / "depth.pt"))
+    # The two networks share nothing, and DispNet is built first and sees the same batches: its weights are those
+    # of the run that trained both, to the bit.
+    assert same(*states(chain["models"] / "supervise_cs" / "depth.pt", out / "depth.pt"))
     config = json.loads((out / "config.json").read_text())
     assert config["segmentation"]["sha256"] == file_sha256(given) and config["init"]["adapnet"] is None
     assert load_model(out / "seg.pt")[1]["extra"]["given"]["sha256"] == file_sha256(given)
