@@ -10,6 +10,10 @@ import time
 from typing import Callable
 
 
+# The loader's rate a GPU needs from one DataLoader worker: 25 steps/s of 4 snippets fed by 16 workers.
+NEEDED_SNIPPETS_PER_S = 25 * 4 / 16
+
+
 def peak_rss_mib() -> float:
     """Peak resident memory of this process so far, in MiB (ru_maxrss is KiB on Linux, bytes on macOS)."""
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss

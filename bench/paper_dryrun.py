@@ -34,6 +34,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))  # the fixture writers live beside the adapter tests that check them
 import fixtures_paper  # noqa: E402
 
+from bench.common import NEEDED_SNIPPETS_PER_S  # noqa: E402
+
 REPORT_MD, REPORT_CSV, GPU_JSON = ROOT / "reports" / "scale.md", ROOT / "reports" / "scale.csv", ROOT / "reports" / "gpu.json"
 # What the dry run may change in profiles/paper.yaml: step counts, split caps, checkpoint cadence (and the roots).
 STEPS = 2
@@ -87,13 +89,12 @@ def dryrun_params(paper: dict, raw: dict[str, Path], caps: dict = SPLIT_CAPS) ->
     return params
 
 
-def import_releases(project: Path, params: dict, releases: Path) -> dict[str, Path]:
+def import_releases(project: Path, params: dict, releases: Path) -> None:
     """For each dataset present whose `supervise.segmentation` names a checkpoint, a public AdapNet++ release zip in
     TF's format (tests/fixtures_paper.py: the public variable names and shapes, values of the right scale) imported
     by bss.nets.import_adapnet to that path in `project`, as a user does with the real releases."""
     from bss.nets.import_adapnet import import_adapnet
 
-    imported = {}
     for dataset, checkpoint in params["supervise"]["segmentation"].items():
         if checkpoint == "train" or params["datasets"][dataset]["source"] == "none":
             continue
@@ -103,8 +104,6 @@ def import_releases(project: Path, params: dict, releases: Path) -> dict[str, Pa
         if target.name != "seg.pt":
             (target.parent / "seg.pt").rename(target)
         shutil.rmtree(releases / dataset)
-        imported[dataset] = target
-    return imported
 
 
 def set_schedule(params: dict, schedule: str, **values) -> None:
@@ -147,8 +146,6 @@ def prepared_sizes(work: Path) -> dict[str, dict[str, dict]]:
     return sizes
 
 
-# The loader's rate a GPU needs: 25 steps/s of 4 snippets from 16 cores' workers (issue 42's figure).
-NEEDED_SNIPPETS_PER_S = 25 * 4 / 16
 LOADER_PASSES = 3  # passes over a split's (few) fixture snippets, each with other random crops
 
 

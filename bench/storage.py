@@ -27,11 +27,11 @@ import cv2
 import numpy as np
 import torch
 
+from bench.common import NEEDED_SNIPPETS_PER_S
 from bss.data.snippets import STORAGE, PreparedSplit, Sample, SnippetDataset, SplitSource, write_prepared
 from bss.data.synthetic import WorldSpec, render_item
 from bss.evaluate.depth import depth_errors
 
-NEED = 25 * 4 / 16  # snippets/s per worker: a GPU at 25 steps/s of 4 snippets fed by 16 workers
 WORLDS = {"cs": ((384, 768), 80.0), "sn": ((480, 640), 10.0)}  # resolution, the evaluation's depth cap (m)
 
 
@@ -101,8 +101,8 @@ def main() -> None:
     cpu = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name")),
                "?")
     print(f"CPU: {cpu}; 1 thread (OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}); a worker must give "
-          f">= {NEED:.2f} snippets/s")
-    results = {"cpu": cpu, "need_snippets_per_s": NEED}
+          f">= {NEEDED_SNIPPETS_PER_S:.2f} snippets/s")
+    results = {"cpu": cpu, "need_snippets_per_s": NEEDED_SNIPPETS_PER_S}
     with tempfile.TemporaryDirectory() as tmp:
         for world, ((H, W), cap) in WORLDS.items():
             items = render(world, args.items)
