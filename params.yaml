@@ -158,6 +158,7 @@ experiments:       # supervised data -> self-supervised data (cs2k: Cityscapes -
     weights: {}
     bootstrap: {}
     selfsup: {steps: 300}  # sn's ablation is reported, not a target: the graph's time budget (docs/training.md)
+    ablation: true  # Table III: selfsup_sn beside it
   sun2sn:
     supervised: sun
     video: sn
@@ -165,6 +166,7 @@ experiments:       # supervised data -> self-supervised data (cs2k: Cityscapes -
     weights: {smoothness: 0.01, outlier: 0.07, depth_prior: 0.03}
     bootstrap: {batchnorm: batch}  # the target world's statistics: +2.6 mIoU on seed 0 (docs/training.md)
     selfsup: {}
+    ablation: false
   cs2cs:
     supervised: cs
     video: cs
@@ -172,6 +174,7 @@ experiments:       # supervised data -> self-supervised data (cs2k: Cityscapes -
     weights: {smoothness: 0.07}
     bootstrap: {batchnorm: reestimate}  # the cs snippets' statistics: +1.04 mIoU on seed 0 (docs/training.md)
     selfsup: {}
+    ablation: false
   cs2k:
     supervised: cs
     video: k
@@ -179,6 +182,7 @@ experiments:       # supervised data -> self-supervised data (cs2k: Cityscapes -
     weights: {smoothness: 0.01, outlier: 0.07, depth_prior: 0.03}
     bootstrap: {pose_warmup_steps: 1500}  # Table IV's pose verdicts need the long warm-up (docs/training.md)
     selfsup: {}
+    ablation: true  # Table III: selfsup_k beside it
 
 evaluate:          # the evaluation stages' settings
   outdoor_depth: {min: 0.001, max: 80.0}   # min..max in metres outdoors: the Eigen protocol's caps (KITTI, Cityscapes)

@@ -328,6 +328,7 @@ def dry_run(work: Path, targets: list[str], edit=None, **fixtures) -> tuple[Path
     if edit is not None:
         edit(params)
     (project / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    subprocess.run([sys.executable, "-m", "bss.graph"], cwd=project, check=True)  # the paper profile's own graph
     import_releases(project, params, work / "releases")
     return project, run_dvc(project, targets)
 

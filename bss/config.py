@@ -20,6 +20,7 @@ import functools
 import json
 import math
 import os
+import re
 import sys
 import typing
 from dataclasses import MISSING, Field, dataclass, field, fields
@@ -30,7 +31,7 @@ from typing import Any, Callable, Iterator, Mapping
 from bss.errors import ConfigError
 from bss.params_yaml import read_yaml
 
-DATASETS = ("cs", "k", "sn", "sun")
+NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*")  # a dataset's or experiment's name, as it appears in stage names
 SOURCES = ("synthetic", "kitti_raw", "cityscapes", "scannet", "sunrgbd")
 # datasets.<ds>.source `none`: the user does not have this dataset; its stages, and those of every experiment
 # that needs it, write "not run" placeholders (bss.not_run) and tabulate marks their rows "not run".
@@ -203,6 +204,8 @@ class LossWeights(_Node):
 
 
 LOSS_NAMES = tuple(f.name for f in param_fields(LossWeights))
+# The losses of the self-supervised-only ablation (Table III: SfMLearner's terms, no teacher, no segmentation).
+SELFSUP_TERMS = ("photometric", "ssim", "smoothness", "outlier")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -290,7 +293,7 @@ class SuperviseConfig(ScheduleConfig):
     segmentation: dict[str, str] = param("per dataset: train (stage 1 trains AdapNet++), or an AdapNet++ checkpoint "
                                          "inside models/imported/<dataset>/ that stage 1 takes as it is (the paper's "
                                          "public checkpoints: bss.nets.import_adapnet) while it trains depth alone",
-                                         segmentation_choice, keys=("dataset", DATASETS))
+                                         segmentation_choice)
 
     def segmentation_of(self, dataset: str) -> str:
         """`train`, or the checkpoint path given for `dataset` (a dataset not listed trains)."""
@@ -335,6 +338,9 @@ class ExperimentConfig(_Node):
     bootstrap: dict[str, Any] = param("only the `bootstrap` keys this experiment changes", overrides=BootstrapConfig)
     selfsup: dict[str, Any] = param("only the `selfsup` keys this experiment's ablation changes",
                                     overrides=PoseScheduleConfig)
+    # Table III's ablation on the experiment's video: the stage selfsup_<video>, so one experiment per video has it.
+    ablation: bool = param("train the self-supervised-only ablation (depth and ego-motion from scratch) beside it",
+                           default=False)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -364,23 +370,43 @@ class Params(_Node):
     reproducible: bool = param("pin torch's CPU kernels to AVX2 and the threads to the cores (bss.cpu_pins)")
     launch: str = param("what dvc.yaml's training commands start with: python (one process) or torchrun with its "
                         "options (one process per GPU)", launcher)
-    datasets: dict[str, DatasetConfig] = param("the datasets by name", keys=("dataset", DATASETS), nonempty=True)
+    datasets: dict[str, DatasetConfig] = param("the datasets by name (each makes its stages: bss.graph)",
+                                               nonempty=True)
     models: ModelsConfig = param("the three networks")
     supervise: SuperviseConfig = param("stage 1's schedule, and which segmentation networks it is given")
     bootstrap: BootstrapConfig = param("stage 2's schedule")
     selfsup: PoseScheduleConfig = param("the self-supervised-only ablation's schedule (Table III, from scratch)")
     weights: LossWeights = param("loss weights every experiment inherits")
-    experiments: dict[str, ExperimentConfig] = param("the experiments by name", nonempty=True)
+    experiments: dict[str, ExperimentConfig] = param("the experiments by name (each makes its stages: bss.graph)",
+                                                     nonempty=True)
     evaluate: EvalConfig = param("evaluation settings")
     path: str = "params.yaml"
 
     def problems(self):
+        for group in ("datasets", "experiments"):
+            for name in getattr(self, group):
+                if not NAME.fullmatch(name):
+                    yield (f"{group}.{name}", "expected a name of letters, digits and _ starting with a letter (it "
+                                              "names stages, e.g. prepare_<dataset>, eval_<experiment>, and folders)")
+        for name in sorted(set(self.datasets) & set(self.experiments)):
+            yield (f"experiments.{name}", f"{name!r} names both a dataset and an experiment; stage and report names "
+                                          "(supervise_<dataset>, bootstrap_<experiment>, reports/eval/<experiment>) "
+                                          "need them distinct: rename one")
         for exp, cfg in self.experiments.items():
             for role in ("supervised", "video", "test"):
                 name = getattr(cfg, role)
                 if name not in self.datasets:
                     yield (f"experiments.{exp}.{role}", f"names dataset {name!r}, which is not under datasets "
                                                         f"(defined: {sorted(self.datasets)})")
+        for exp, cfg in self.experiments.items():
+            if cfg.supervised in self.datasets and "train" not in self.datasets[cfg.supervised].splits:
+                yield (f"experiments.{exp}.supervised", f"names dataset {cfg.supervised!r}, which has no train split "
+                                                        f"(labeled frames) for stage 1: datasets.{cfg.supervised}.splits "
+                                                        f"holds {sorted(self.datasets[cfg.supervised].splits)}")
+        for ds in self.supervise.segmentation:
+            if ds not in self.datasets:
+                yield (f"supervise.segmentation.{ds}", f"names dataset {ds!r}, which is not under datasets "
+                                                       f"(defined: {sorted(self.datasets)})")
 
     def resolved_weights(self, exp: str, only: tuple[str, ...] | None = None) -> LossWeights:
         """The experiment's weights: its own overrides on top of the top-level defaults.

@@ -119,12 +119,13 @@ weights:                # paper §III-D, sn2sn's set; experiments.<exp>.weights:
   semantic_prior: 1.5
 
 experiments:
-  sn2sn: {supervised: sn, video: sn, test: sn, weights: {}, bootstrap: {}, selfsup: {steps: 200000}}
+  sn2sn: {supervised: sn, video: sn, test: sn, weights: {}, bootstrap: {}, selfsup: {steps: 200000},
+          ablation: true}
   sun2sn: {supervised: sun, video: sn, test: sn, weights: {smoothness: 0.01, outlier: 0.07, depth_prior: 0.03},
-           bootstrap: {batchnorm: batch}, selfsup: {}}
-  cs2cs: {supervised: cs, video: cs, test: cs, weights: {smoothness: 0.07}, bootstrap: {}, selfsup: {}}
+           bootstrap: {batchnorm: batch}, selfsup: {}, ablation: false}
+  cs2cs: {supervised: cs, video: cs, test: cs, weights: {smoothness: 0.07}, bootstrap: {}, selfsup: {}, ablation: false}
   cs2k: {supervised: cs, video: k, test: k, weights: {smoothness: 0.01, outlier: 0.07, depth_prior: 0.03},
-         bootstrap: {pose_warmup_steps: 0}, selfsup: {}}
+         bootstrap: {pose_warmup_steps: 0}, selfsup: {}, ablation: true}
 
 evaluate:
   outdoor_depth: {min: 0.001, max: 80.0}   # SfMLearner's kitti_eval/eval_depth.py

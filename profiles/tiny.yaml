@@ -115,6 +115,7 @@ experiments:       # supervised data -> self-supervised data, tested on `test`
     weights: {}
     bootstrap: {}
     selfsup: {steps: 3}
+    ablation: true
   sun2sn:
     supervised: sun
     video: sn
@@ -122,6 +123,7 @@ experiments:       # supervised data -> self-supervised data, tested on `test`
     weights: {smoothness: 0.01, outlier: 0.07, depth_prior: 0.03}
     bootstrap: {batchnorm: batch}
     selfsup: {}
+    ablation: false
   cs2cs:
     supervised: cs
     video: cs
@@ -129,6 +131,7 @@ experiments:       # supervised data -> self-supervised data, tested on `test`
     weights: {smoothness: 0.07}
     bootstrap: {batchnorm: reestimate}
     selfsup: {}
+    ablation: false
   cs2k:
     supervised: cs
     video: k
@@ -136,6 +139,7 @@ experiments:       # supervised data -> self-supervised data, tested on `test`
     weights: {smoothness: 0.01, outlier: 0.07, depth_prior: 0.03}
     bootstrap: {pose_warmup_steps: 3}
     selfsup: {}
+    ablation: true
 
 evaluate:
   outdoor_depth: {min: 0.001, max: 80.0}   # Eigen protocol caps (KITTI, Cityscapes)

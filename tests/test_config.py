@@ -126,9 +126,9 @@ def test_missing_schedule_overrides_are_named(raw):
     assert "experiments.cs2cs.selfsup: missing key" in _error(raw)
 
 
-def test_unknown_dataset(raw):
-    raw["datasets"]["nyu"] = copy.deepcopy(raw["datasets"]["sn"])
-    assert "datasets.nyu: unknown dataset; valid datasets are ['cs', 'k', 'sn', 'sun']" in _error(raw)
+def test_a_dataset_name_must_suit_stage_names(raw):
+    raw["datasets"]["nyu-v2"] = copy.deepcopy(raw["datasets"]["sn"])
+    assert "datasets.nyu-v2: expected a name of letters, digits and _ starting with a letter" in _error(raw)
 
 
 def test_unknown_source(raw):

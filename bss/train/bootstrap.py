@@ -29,7 +29,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from bss.config import BATCHNORM_MODES, BootstrapConfig, LossWeights, ModelsConfig, NetConfig, PoseScheduleConfig, ScheduleConfig
+from bss.config import (BATCHNORM_MODES, SELFSUP_TERMS, BootstrapConfig, LossWeights, ModelsConfig, NetConfig,
+                        PoseScheduleConfig, ScheduleConfig)
 from bss.data.snippets import (MANIFEST, STATISTICS_SNIPPETS, FrameMaps, PreparedSplit, SnippetDataset, read_manifest,
                                snippet_frame_batches)
 from bss.fused_losses import pixel_loss_path
@@ -43,7 +44,6 @@ from bss.train.runtime import autocast, in_fp32
 TEACHER_FILES = {"depth": "teacher_depth.pt", "seg": "teacher_seg.pt"}
 STUDENT_FILES = {"depth": "depth.pt", "seg": "seg.pt"}
 TEACHER_JSON = "teacher.json"
-SELFSUP_TERMS = ("photometric", "ssim", "smoothness", "outlier")
 # The width the paper trained at on each dataset's video (§IV: 768x384 ScanNet and Cityscapes, 416x128 KITTI),
 # the resolution its smoothness weights were chosen at (smoothness_at_resolution).
 PAPER_WIDTH = {"cs": 768, "k": 416, "sn": 768, "sun": 768}
