@@ -33,6 +33,22 @@ SUNRGBD_37 = (
 
 CLASSES = {"cs": CITYSCAPES_11, "k": CITYSCAPES_11, "sn": SCANNET_20, "sun": SUNRGBD_37}
 
+# The paper's dataset each real adapter reads; a synthetic world is its own (options.world, default its name).
+SOURCE_FAMILY = {"cityscapes": "cs", "kitti_raw": "k", "scannet": "sn", "sunrgbd": "sun"}
+VIDEO_FAMILY_DEFAULT = "k"  # a user's video follows KITTI's conventions unless its options.like says otherwise
+
+
+def family(manifest: dict) -> str:
+    """The paper dataset (cs, k, sn, sun) whose conventions a prepared dataset follows, from its manifest: its class
+    list, depth protocol (bss.evaluate.depth.protocol_for), paper resolution (bss.train.bootstrap) and palette.
+    A dataset of any name has one: `prepare_cs416` of Cityscapes follows cs, a `source: video` its `options.like`."""
+    source, options = manifest.get("source"), manifest.get("options") or {}
+    if source in SOURCE_FAMILY:
+        return SOURCE_FAMILY[source]
+    if source == "video":
+        return options.get("like", VIDEO_FAMILY_DEFAULT)
+    return options.get("world", manifest["dataset"])
+
 # Cityscapes label ids -> the 11 AdapNet++ classes; no public table exists, this is the project's mapping.
 CITYSCAPES_ID_TO_11 = {
     23: 0,  # sky
