@@ -171,7 +171,7 @@ def stages(params: Params, raw: dict, root: Path) -> dict[str, dict[str, Any]]:
             f"--teacher models/freeze_{sup} --out models/bootstrap_{exp}",
             CODE["bootstrap"] + [f"data/prepared/{video}", f"models/supervise_{sup}", f"models/freeze_{sup}"],
             RUN_SETTINGS + ["models"] + _inherited("bootstrap", boot_keys, set(cfg.bootstrap))
-            + [f"experiments.{exp}.supervised", f"experiments.{exp}.weights", f"experiments.{exp}.bootstrap"]
+            + [f"experiments.{exp}.weights", f"experiments.{exp}.bootstrap"]
             + _inherited("weights", weight_keys, set(cfg.weights)))
     ablated = ablations(params)
     for video, exp in ablated.items():

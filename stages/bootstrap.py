@@ -12,19 +12,19 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from bss.data.classes import CLASSES
+from bss.io import read_json
 from bss.train.bootstrap import run_bootstrap
 from stages.training_cli import run_training_stage
 
-ARGS = (("--exp", str, "experiment name (sn2sn, sun2sn, cs2cs, cs2k)"),
+ARGS = (("--exp", str, "experiment name (params experiments.<exp>)"),
         ("--data", Path, "prepared data with the unlabeled snippets"),
         ("--init", Path, "supervise stage output (student init)"),
         ("--teacher", Path, "freeze stage output (teacher)"))
 
 
 def train(args, params) -> None:
-    # The student keeps the supervised dataset's classes (sun2sn: all 37 SUN RGB-D classes).
-    num_classes = len(CLASSES[params.experiment(args.exp).supervised])
+    # The student keeps the supervised net's classes (sun2sn: all 37 SUN RGB-D classes), as its stage recorded them.
+    num_classes = len(read_json(args.init / "config.json", "supervised stage config")["classes"])
     run_bootstrap(exp=args.exp, data_dir=args.data, init_dir=args.init, teacher_dir=args.teacher,
                   out_dir=args.out, live_dir=args.live, schedule=params.resolved_bootstrap(args.exp), models=params.models,
                   weights=params.resolved_weights(args.exp), num_classes=num_classes, seed=params.seed,

@@ -457,10 +457,10 @@ def test_per_model_learning_rates_make_one_adam_group_each_and_refuse_missing_mo
         make_optimizer(models, {"a": 1e-3})
 
 
-def _write_manifest(folder: Path, dataset: str, width: int) -> None:
+def _write_manifest(folder: Path, dataset: str, width: int, **fields) -> None:
     """The manifest fields smoothness_at_resolution reads, as stages/prepare.py writes them."""
     (folder / "manifest.json").write_text(json.dumps({"format_version": FORMAT_VERSION, "dataset": dataset,
-                                                      "resolution": [64, width]}))
+                                                      "resolution": [64, width], **fields}))
 
 
 @pytest.mark.parametrize("dataset, width, scale", [("cs", 768, 1.0), ("cs", 128, 1 / 6), ("k", 416, 1.0),
@@ -473,9 +473,19 @@ def test_smoothness_weight_follows_the_width_from_the_papers(tmp_path, dataset, 
     assert {**scaled.as_dict(), "smoothness": 0} == {**weights.as_dict(), "smoothness": 0}  # nothing else moves
 
 
+@pytest.mark.parametrize("fields, width, scale", [
+    ({"source": "cityscapes"}, 416, 416 / 768),  # Cityscapes under another name (the paper profile's cs416)
+    ({"source": "video", "options": {}}, 416, 1.0),  # a user's video: KITTI's conventions by default
+    ({"source": "video", "options": {"like": "sn"}}, 384, 0.5),
+    ({"source": "synthetic", "options": {"world": "k"}}, 208, 0.5)])
+def test_a_dataset_of_any_name_scales_as_the_paper_dataset_it_follows(tmp_path, fields, width, scale):
+    _write_manifest(tmp_path, "mine", width, **fields)
+    assert smoothness_at_resolution(TINY.resolved_weights("cs2k"), tmp_path)[1] == pytest.approx(scale)
+
+
 def test_smoothness_scaling_names_a_dataset_without_a_paper_resolution(tmp_path):
     _write_manifest(tmp_path, "xx", 128)
-    with pytest.raises(ValueError, match=r"manifest.json: dataset 'xx' has no paper resolution"):
+    with pytest.raises(ValueError, match=r"manifest.json: dataset 'xx' follows 'xx', which has no paper resolution"):
         smoothness_at_resolution(TINY.resolved_weights("cs2k"), tmp_path)
 
 

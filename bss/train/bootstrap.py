@@ -31,6 +31,7 @@ from torch import nn
 
 from bss.config import (BATCHNORM_MODES, SELFSUP_TERMS, BootstrapConfig, LossWeights, ModelsConfig, NetConfig,
                         PoseScheduleConfig, ScheduleConfig)
+from bss.data.classes import family
 from bss.data.snippets import (MANIFEST, STATISTICS_SNIPPETS, FrameMaps, PreparedSplit, SnippetDataset, read_manifest,
                                snippet_frame_batches)
 from bss.fused_losses import pixel_loss_path
@@ -56,14 +57,15 @@ def smoothness_at_resolution(weights: LossWeights, data_dir: str | Path) -> tupl
     1/W per pixel, so at a sixth of the paper's width the same weight makes smoothness six times stronger
     against the photometric terms, which do not depend on the resolution. Unscaled, the paper's cs2cs weight
     0.07 at 128 px flattened the student's depth (AbsRel 0.128 -> 0.337, docs/training.md "Scales").
-    A dataset at the paper's width keeps the paper's weight.
+    A dataset at the paper's width keeps the paper's weight; a dataset of another name is scaled as the paper dataset
+    whose conventions it follows (bss.data.classes.family: a user's video as KITTI's 416 px unless options.like).
     """
     manifest = read_manifest(data_dir)
-    dataset, (_, width) = manifest["dataset"], manifest["resolution"]
-    if dataset not in PAPER_WIDTH:
-        raise ValueError(f"{Path(data_dir) / MANIFEST}: dataset {dataset!r} has no paper resolution; "
-                         f"expected one of {sorted(PAPER_WIDTH)}")
-    scale = width / PAPER_WIDTH[dataset]
+    kind, (_, width) = family(manifest), manifest["resolution"]
+    if kind not in PAPER_WIDTH:
+        raise ValueError(f"{Path(data_dir) / MANIFEST}: dataset {manifest['dataset']!r} follows {kind!r}, which has "
+                         f"no paper resolution; expected one of {sorted(PAPER_WIDTH)}")
+    scale = width / PAPER_WIDTH[kind]
     return dataclasses.replace(weights, smoothness=weights.smoothness * scale), scale
 
 
