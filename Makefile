@@ -20,7 +20,7 @@ setup:
 	@command -v g++ >/dev/null || echo "note: no g++ on PATH, so the CPU loss kernels run as torch ops (slower, same losses); apt-get install g++"
 
 repro: setup
-	@start=$$(date +%s); dvc repro && python -m bss.report.timings && python -m bss.report.documents && \
+	@start=$$(date +%s); python -m bss.graph && dvc repro && python -m bss.report.timings && python -m bss.report.documents && \
 	echo "Done in $$(( $$(date +%s) - start )) s (stages that ran: reports/timings.md). Tables: reports/tables/ (all four in reports/README.md); figures: reports/figures/"
 
 # The blocks of README.md and docs/ that state what the reports measured (bss/report/documents.py).

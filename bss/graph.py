@@ -3,7 +3,7 @@
 Every `datasets.<name>` and `experiments.<name>` makes its stages, named literally (`prepare_<ds>`,
 `supervise_<ds>`, `bootstrap_<exp>`, `eval_<exp>`, ...) so that users type `dvc repro eval_cs2k`; DVC's
 `foreach` would name them `eval@cs2k`, and could not make `supervise_` stages only for the datasets an experiment
-learns from (docs/reproducibility.md, "The graph"). Each stage declares exactly the params it reads: an
+learns from (docs/graph.md). Each stage declares exactly the params it reads: an
 experiment's overridden keys under `experiments.<exp>`, the ones it inherits under the top-level group, so that
 `dvc exp run -S weights.depth_prior=0.03` reruns the experiments that inherit that weight and nothing else.
 
