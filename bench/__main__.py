@@ -14,7 +14,7 @@ from bench.common import run_in_subprocess
 # (module, argument of its run()); each runs in a fresh process.
 BENCHMARKS = (("matmul", None), ("train_steps", "supervised"), ("train_steps", "bootstrap"),
               ("train_steps", "selfsup"), ("networks", None), ("view_synthesis", None), ("render", None),
-              ("evaluation", None), ("loaded", None))
+              ("evaluation", None), ("loaded", None), ("predict", None))
 OUT = Path("reports/bench.json")
 BOOTSTRAP_NETWORKS = ("dispnet_train", "dispnet_teacher", "adapnet_train", "adapnet_teacher", "posenet_train")
 
@@ -81,6 +81,10 @@ def summary(r: dict) -> str:
                  f"{ld['loaded']['threads']} thread(s) chosen by the loop vs {step['quiet']:.2f} s alone on "
                  f"{ld['quiet']['threads']} (slowdown {ld['slowdown']:.2f}x); forced 1 thread "
                  f"{step['loaded_1_thread']:.2f} s, forced 2 threads {step['loaded_2_threads']:.2f} s")
+    pr = r["predict"]
+    lines.append("predict (python -m bss.predict, end to end, CPU): " + ", ".join(
+        f"{pr[k]['fps']:.2f} frames/s at {pr[k]['width']}x{pr[k]['height']} ({k}, widths {pr[k]['dispnet_width']:g}/"
+        f"{pr[k]['adapnet_width']:g})" for k in ("default", "paper")))
     lines.append(f"written to {OUT}")
     return "\n".join(lines)
 

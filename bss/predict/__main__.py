@@ -1,0 +1,62 @@
+"""`python -m bss.predict MODEL_DIR INPUT... --out DIR`: the command line of bss.predict (its docstring says what
+it writes); a user-caused error is one line `predict: <message>` and exit status 1, as in every stage."""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+from tqdm import tqdm
+
+import bss.predict as predict_module
+from bss.config import ConfigError
+from bss.predict.outputs import DEPTH_FORMATS
+from stages.cli import TRACEBACK_ENV, USER_ERRORS
+
+
+def parse(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="python -m bss.predict", description=predict_module.__doc__.splitlines()[0],
+                                     epilog="Reference: docs/predict.md")
+    parser.add_argument("model_dir", type=Path, metavar="MODEL_DIR",
+                        help="a supervise_, bootstrap_ or selfsup_ output folder, or an imported checkpoint's")
+    parser.add_argument("inputs", nargs="+", type=Path, metavar="INPUT",
+                        help="image files (png, jpg), folders of frames (name order), video files (mp4, avi, mkv, mov)")
+    parser.add_argument("--out", required=True, type=Path, help="output folder")
+    parser.add_argument("--batch", type=int, default=predict_module.DEFAULT_BATCH, help="frames per network call")
+    parser.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto",
+                        help="auto: CUDA when present, else the CPU")
+    parser.add_argument("--height", type=int, help="network input height (default: the size it trained at)")
+    parser.add_argument("--width", type=int, help="network input width (with --height; multiples of 32)")
+    parser.add_argument("--depth-format", choices=DEPTH_FORMATS, default="png",
+                        help="depth values as 16-bit PNG in mm (png) or float32 metres (npy)")
+    return parser.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse(argv)
+    if (args.height is None) != (args.width is None):
+        raise ConfigError("--height and --width: give both or neither")
+    size = None if args.height is None else (args.height, args.width)
+    summary = predict_module.predict(args.model_dir, args.inputs, args.out, batch=args.batch, device=args.device,
+                                     size=size, depth_format=args.depth_format)
+    print(summary.line())
+
+
+def run(argv: list[str] | None = None) -> int:
+    """main(argv); a user-caused error (stages.cli.USER_ERRORS) printed as one line, exit status 1."""
+    try:
+        main(argv)
+    except USER_ERRORS as exc:
+        if os.environ.get(TRACEBACK_ENV, "") not in ("", "0"):
+            raise
+        message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        for bar in list(getattr(tqdm, "_instances", ())):  # end a progress bar's line: the error gets its own
+            bar.close()
+        print(f"predict: {message}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(run())
