@@ -1,5 +1,6 @@
-"""bss.nets.tf_checkpoint: round trips, known bytes (crc32c, snappy, protobuf), a snappy index block, path forms,
-and one clear TFCheckpointError per way a checkpoint can be unreadable.
+"""bss.nets.tf_checkpoint and its index's table format (bss.nets.tf_table): round trips, known bytes (crc32c,
+snappy, protobuf), a snappy index block, path forms, and one clear TFCheckpointError per way a checkpoint can be
+unreadable.
 
 Every file is written here into tmp_path; real TensorFlow is not needed (the module was checked against
 tensorflow-cpu 2.22 outside the project: both directions, exactly equal).
@@ -13,6 +14,7 @@ import numpy as np
 import pytest
 
 import bss.nets.tf_checkpoint as tfc
+import bss.nets.tf_table as tft
 from bss.nets.tf_checkpoint import TFCheckpointError, checkpoint_files, crc32c, read_checkpoint, write_checkpoint
 
 
@@ -60,11 +62,11 @@ def _assert_same(got: dict[str, np.ndarray], expected: dict[str, np.ndarray]) ->
 
 def _blocks(index: bytes) -> list[list[tuple[bytes, bytes]]]:
     """The entries of each data block of an index file."""
-    footer = index[-tfc.FOOTER_SIZE:]
-    _, pos = tfc._read_handle(footer, 0)
-    index_handle, _ = tfc._read_handle(footer, pos)
-    handles = [tfc._read_handle(value, 0)[0] for _, value in tfc._block_entries(tfc._read_block(index, index_handle))]
-    return [tfc._block_entries(tfc._read_block(index, handle)) for handle in handles]
+    footer = index[-tft.FOOTER_SIZE:]
+    _, pos = tft._read_handle(footer, 0)
+    index_handle, _ = tft._read_handle(footer, pos)
+    handles = [tft._read_handle(value, 0)[0] for _, value in tft._block_entries(tft._read_block(index, index_handle))]
+    return [tft._block_entries(tft._read_block(index, handle)) for handle in handles]
 
 
 def _at(path) -> str:
@@ -82,12 +84,12 @@ def _data(prefix):
 
 def _write_index(prefix, records: list[tuple[bytes, bytes]]) -> None:
     """An index file of raw (key, value) records, for entries that write_checkpoint never makes."""
-    _index(prefix).write_bytes(tfc._build_table(records))
+    _index(prefix).write_bytes(tft.build_table(records))
 
 
 # --- round trips -------------------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("block_size", [tfc.BLOCK_SIZE, 64])
+@pytest.mark.parametrize("block_size", [tft.BLOCK_SIZE, 64])
 def test_round_trip(tmp_path, block_size):
     tensors = _tensors()
     write_checkpoint(tmp_path / "model.ckpt-150000", tensors, block_size=block_size)
@@ -96,7 +98,7 @@ def test_round_trip(tmp_path, block_size):
     if block_size == 64:  # many blocks, each with a few entries
         assert len(blocks) > 20
     else:  # one block with a restart point every 16 entries
-        assert len(blocks) == 1 and len(blocks[0]) == len(tensors) + 1 > 8 * tfc.RESTART_INTERVAL
+        assert len(blocks) == 1 and len(blocks[0]) == len(tensors) + 1 > 8 * tft.RESTART_INTERVAL
     keys = [key for block in blocks for key, _ in block]
     assert keys[0] == b"" and keys == sorted(keys)  # the header first, then bytewise order
 
@@ -120,28 +122,29 @@ def test_crc32c_known_values():
     # 5.1 MB, more than one vectorised piece; value from the PyPI crc32c package
     assert crc32c(bytes(range(256)) * 20000) == 0x8EE5DBFD
     assert crc32c(np.arange(3, dtype="<u4")) == crc32c(b"\0\0\0\0\1\0\0\0\2\0\0\0")
-    assert tfc._mask(0) == 0xA282EAD8 and all(tfc._unmask(tfc._mask(c)) == c for c in (0, 1, 0xE3069283, 2**32 - 1))
+    assert tft.mask_crc(0) == 0xA282EAD8
+    assert all(tft.unmask_crc(tft.mask_crc(c)) == c for c in (0, 1, 0xE3069283, 2**32 - 1))
 
 
 def test_crc32c_vectorised_equals_byte_loop(monkeypatch):
-    monkeypatch.setattr(tfc, "SMALL_BYTES", 0)
-    monkeypatch.setattr(tfc, "PIECE_BYTES", 1 << 12)  # several pieces, the last one partial
+    monkeypatch.setattr(tft, "SMALL_BYTES", 0)
+    monkeypatch.setattr(tft, "PIECE_BYTES", 1 << 12)  # several pieces, the last one partial
     data = np.random.default_rng(1).integers(0, 256, 20000, dtype=np.uint8).tobytes()
     for n in (1, 63, 64, 65, 1000, 4096, 4097, 20000):
-        assert crc32c(data[:n]) == tfc._crc_loop(data[:n]), n
+        assert crc32c(data[:n]) == tft._crc_loop(data[:n]), n
 
 
 def test_snappy_known_bytes():
     # literal "abc", then a 1-byte-offset copy of 9 bytes from 3 back (overlapping: repeats "abc")
-    assert tfc._snappy_decompress(b"\x0c\x08abc\x15\x03") == b"abcabcabcabc"
+    assert tft._snappy_decompress(b"\x0c\x08abc\x15\x03") == b"abcabcabcabc"
     # literal of 10, a 2-byte-offset copy (5 from 10 back), a 4-byte-offset copy (3 from 3 back)
-    assert tfc._snappy_decompress(b"\x12\x240123456789\x12\x0a\x00\x0b\x03\x00\x00\x00") == b"012345678901234234"
+    assert tft._snappy_decompress(b"\x12\x240123456789\x12\x0a\x00\x0b\x03\x00\x00\x00") == b"012345678901234234"
     # literals whose length - 1 follows the tag in 1 byte (tag 60) and in 2 bytes (tag 61)
-    assert tfc._snappy_decompress(b"\x64\xf0\x63" + b"x" * 100) == b"x" * 100
-    assert tfc._snappy_decompress(b"\xac\x02\xf4\x2b\x01" + b"y" * 300) == b"y" * 300
+    assert tft._snappy_decompress(b"\x64\xf0\x63" + b"x" * 100) == b"x" * 100
+    assert tft._snappy_decompress(b"\xac\x02\xf4\x2b\x01" + b"y" * 300) == b"y" * 300
     for corrupt in (b"\x05\x15\x03", b"\x0c\x08abc\x15\x03\x00", b"\x0c\x08ab", b"\x04\x08abc"):
-        with pytest.raises(tfc._FormatError):
-            tfc._snappy_decompress(corrupt)
+        with pytest.raises(tft.FormatError):
+            tft._snappy_decompress(corrupt)
 
 
 def test_protobuf_known_bytes():
@@ -152,7 +155,7 @@ def test_protobuf_known_bytes():
     entry = tfc._encode_entry(1, (2, 300), 8, 2400, 0xDEADBEEF)
     assert entry == b"\x08\x01\x12\x09\x12\x02\x08\x02\x12\x03\x08\xac\x02\x20\x08\x28\xe0\x12\x35\xef\xbe\xad\xde"
     assert tfc._parse_entry(entry) == tfc._Entry(1, (2, 300), 0, 8, 2400, 0xDEADBEEF, False)
-    with pytest.raises(tfc._FormatError, match="unknown dimensions"):  # dim {size: -1}
+    with pytest.raises(tft.FormatError, match="unknown dimensions"):  # dim {size: -1}
         tfc._parse_shape(b"\x12\x0b\x08" + b"\xff" * 9 + b"\x01")
 
 
@@ -160,17 +163,17 @@ def test_snappy_compressed_block_is_read(tmp_path):
     """An index whose data block is snappy-compressed (TF's default table compression), built by hand."""
     values = np.arange(6, dtype=np.float32)
     raw = values.tobytes()
-    entry = tfc._encode_entry(1, (2, 3), 0, len(raw), tfc._mask(crc32c(raw)))
-    block = tfc._encode_block([(b"", tfc._encode_header(1)), (b"layer/w", entry)], tfc.RESTART_INTERVAL)
+    entry = tfc._encode_entry(1, (2, 3), 0, len(raw), tft.mask_crc(crc32c(raw)))
+    block = tft._encode_block([(b"", tfc._encode_header(1)), (b"layer/w", entry)], tft.RESTART_INTERVAL)
     assert len(block) <= 256
-    compressed = tfc._varint(len(block)) + bytes([60 << 2, len(block) - 1]) + block  # one long literal
+    compressed = tft.encode_varint(len(block)) + bytes([60 << 2, len(block) - 1]) + block  # one long literal
     table = bytearray()
-    stored = compressed + bytes([tfc.SNAPPY])
-    table += stored + struct.pack("<I", tfc._mask(crc32c(stored)))
-    metaindex = tfc._append_block(table, tfc._encode_block([], 1))
-    handle = tfc._varint(0) + tfc._varint(len(compressed))
-    index = tfc._append_block(table, tfc._encode_block([(b"layer/w", handle)], 1))
-    table += (metaindex + index).ljust(40, b"\0") + struct.pack("<Q", tfc.TABLE_MAGIC)
+    stored = compressed + bytes([tft.SNAPPY])
+    table += stored + struct.pack("<I", tft.mask_crc(crc32c(stored)))
+    metaindex = tft._append_block(table, tft._encode_block([], 1))
+    handle = tft.encode_varint(0) + tft.encode_varint(len(compressed))
+    index = tft._append_block(table, tft._encode_block([(b"layer/w", handle)], 1))
+    table += (metaindex + index).ljust(40, b"\0") + struct.pack("<Q", tft.TABLE_MAGIC)
     (tmp_path / "m.index").write_bytes(bytes(table))
     (tmp_path / "m.data-00000-of-00001").write_bytes(raw)
     _assert_same(read_checkpoint(tmp_path / "m"), {"layer/w": values.reshape(2, 3)})
@@ -247,7 +250,7 @@ def test_truncated_index(ckpt):
     _index(ckpt).write_bytes(index[:10])
     with pytest.raises(TFCheckpointError, match=f"{_at(_index(ckpt))}: 10 bytes, shorter than the 48-byte"):
         read_checkpoint(ckpt)
-    _index(ckpt).write_bytes(index[-tfc.FOOTER_SIZE:])  # the footer alone: its blocks are gone
+    _index(ckpt).write_bytes(index[-tft.FOOTER_SIZE:])  # the footer alone: its blocks are gone
     with pytest.raises(TFCheckpointError, match=f"{_at(_index(ckpt))}: block at .* runs past the end.*truncated"):
         read_checkpoint(ckpt)
 
@@ -298,7 +301,7 @@ def _entry_records(entry: bytes, header: bytes | None = None) -> list[tuple[byte
 
 def test_unsupported_dtype(ckpt):
     raw = bytes(4)  # two bfloat16 numbers
-    _write_index(ckpt, _entry_records(tfc._encode_entry(14, (2,), 0, 4, tfc._mask(crc32c(raw)))))
+    _write_index(ckpt, _entry_records(tfc._encode_entry(14, (2,), 0, 4, tft.mask_crc(crc32c(raw)))))
     with pytest.raises(TFCheckpointError, match=f"{_at(_index(ckpt))}: variable 'layer/w' has DataType 14"):
         read_checkpoint(ckpt)
 
@@ -312,7 +315,7 @@ def test_sliced_variable(ckpt):
 
 def test_size_that_does_not_match_the_shape(ckpt):
     raw = _data(ckpt).read_bytes()[:12]
-    _write_index(ckpt, _entry_records(tfc._encode_entry(1, (4,), 0, 12, tfc._mask(crc32c(raw)))))
+    _write_index(ckpt, _entry_records(tfc._encode_entry(1, (4,), 0, 12, tft.mask_crc(crc32c(raw)))))
     with pytest.raises(TFCheckpointError, match=f"{_at(_index(ckpt))}: variable 'layer/w' has 12 bytes .* expected 16"):
         read_checkpoint(ckpt)
 
