@@ -214,14 +214,29 @@ def write_sunrgbd(root: Path) -> Path:
 
 # ------------------------------------------------------------------------------------------------- all
 # The public AdapNet++ releases (DeepSceneSeg/AdapNet-pp's README): zip name per dataset, and the checkpoint inside.
-ADAPNET_RELEASES = {"cs": "adapnet++_cityscapes_rgb", "sn": "adapnet++_scannet_rgb", "sun": "adapnet++_sun_rgb"}
+ADAPNET_RELEASES = {"cs": "adapnet++_cityscapes_rgb", "sn": "adapnet++_scannetv2_rgb", "sun": "adapnet++_sun_rgb"}
 ADAPNET_PREFIX = "model.ckpt-150000"
-ADAPNET_SCOPE = "resnet_v1_50"
+# The public code's variable scope since 2019-03-04, under which its evaluate.py restores the releases; before,
+# resnet_v1_50 (bss.nets.adapnet_public_variables.TF_SCOPES). Fixtures of either: `in_scope`.
+ADAPNET_SCOPE = "resnet_v2_50"
+
+
+def in_scope(tensors: dict[str, np.ndarray], scope: str) -> dict[str, np.ndarray]:
+    """`tensors` with every name under one of the public scopes moved under `scope` (optimizer slots included;
+    unscoped names, e.g. Global_Step, as they are)."""
+    from bss.nets.adapnet_public_variables import TF_SCOPES
+
+    def renamed(name: str) -> str:
+        first, _, rest = name.partition("/")
+        return f"{scope}/{rest}" if first in TF_SCOPES and rest else name
+
+    return {renamed(name): value for name, value in tensors.items()}
 
 
 def fake_public_variables(shapes: dict[str, tuple[int, ...]], seed: int = 0) -> dict[str, np.ndarray]:
     """Values of the right scale for a finite forward pass: kernels at std 1 / sqrt(fan-in), statistics near the
-    identity, the input BatchNorm's near the 0-255 pixels'."""
+    identity, the input BatchNorm's near the 0-255 pixels'. `shapes`: TF names (all under one scope) -> shapes."""
+    scope = next(iter(shapes)).split("/", 1)[0]
     rng = np.random.default_rng(seed)
     tensors = {}
     for name, shape in shapes.items():
@@ -233,17 +248,18 @@ def fake_public_variables(shapes: dict[str, tuple[int, ...]], seed: int = 0) -> 
         else:
             value = rng.normal(0.0, 0.1, shape).astype(np.float32)
         tensors[name] = value
-    tensors[f"{ADAPNET_SCOPE}/conv0/BatchNorm/moving_mean"] += np.float32(128.0)
-    tensors[f"{ADAPNET_SCOPE}/conv0/BatchNorm/moving_variance"] *= np.float32(64.0 ** 2)
+    tensors[f"{scope}/conv0/BatchNorm/moving_mean"] += np.float32(128.0)
+    tensors[f"{scope}/conv0/BatchNorm/moving_variance"] *= np.float32(64.0 ** 2)
     return tensors
 
 
 def write_adapnet_release(root: Path, dataset: str, tensors: dict[str, np.ndarray] | None = None,
-                          extra: dict[str, np.ndarray] | None = None) -> Path:
-    """A public AdapNet++ release zip for `dataset` under `root`, as the README links them: a folder with TF's
-    `checkpoint` file (a path on the machine that trained), the V2 bundle (.index + .data) and the graph's .meta.
-    `tensors`: the variables (default: fake_public_variables of the public variant's names and shapes), plus
-    `extra` (optimizer slots, counters). Returns the zip's path; the folder stays beside it."""
+                          extra: dict[str, np.ndarray] | None = None, scope: str = ADAPNET_SCOPE) -> Path:
+    """A public AdapNet++ release zip for `dataset` under `root`, named as the README links them: a folder with
+    TF's `checkpoint` file (a path on the machine that trained), the V2 bundle (.index + .data) and the graph's
+    .meta. `tensors`: the variables (default: fake_public_variables of the public variant's names and shapes), plus
+    `extra` (optimizer slots, counters), written under `scope` (`in_scope`). Returns the zip's path; the folder
+    stays beside it."""
     import zipfile
 
     from bss.data.classes import CLASSES
@@ -256,7 +272,7 @@ def write_adapnet_release(root: Path, dataset: str, tensors: dict[str, np.ndarra
         tensors = fake_public_variables(public_variable_shapes(net))
     release = ADAPNET_RELEASES[dataset]
     folder = root / release
-    write_checkpoint(folder / ADAPNET_PREFIX, {**tensors, **(extra or {})})
+    write_checkpoint(folder / ADAPNET_PREFIX, in_scope({**tensors, **(extra or {})}, scope))
     (folder / "checkpoint").write_text(f'model_checkpoint_path: "/home/trainer/checkpoints/{ADAPNET_PREFIX}"\n'
                                        f'all_model_checkpoint_paths: "/home/trainer/checkpoints/{ADAPNET_PREFIX}"\n')
     (folder / f"{ADAPNET_PREFIX}.meta").write_bytes(b"graph")

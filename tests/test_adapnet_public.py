@@ -1,5 +1,6 @@
 """The public AdapNet++ variant (bss.nets.adapnet_public) and the loading of the public TF variables onto it
-(bss.nets.adapnet_public_variables), against names and shapes retraced here from DeepSceneSeg/AdapNet-pp's code."""
+(bss.nets.adapnet_public_variables), against names and shapes retraced here from DeepSceneSeg/AdapNet-pp's code;
+TF1's bilinear resize of its auxiliary losses against the formula."""
 import hashlib
 import math
 from pathlib import Path
@@ -11,27 +12,30 @@ import torch.nn.functional as F
 
 from bss.config import parse_params, read_yaml
 from bss.errors import ConfigError
-from bss.nets import AdapNetPP, AdapNetPPPublic, CheckpointError, build_model, load_model, save_model
-from bss.nets.adapnet_public import SamePad, drop_void, same_padding
-from bss.nets.adapnet_public_variables import (is_trainable, load_public_variables, public_variable_shapes,
-                                               public_variables)
+from bss.nets import AdapNetPP, AdapNetPPPublic, CheckpointError, DispNet, build_model, load_model, save_model
+from bss.nets.adapnet import LOSS_WEIGHTS
+from bss.nets.adapnet_public import SamePad, drop_void, resize_bilinear_tf1, same_padding
+from bss.nets.adapnet_public_variables import (TF_SCOPES, checkpoint_scope, is_trainable, load_public_variables,
+                                               public_variable_shapes, public_variables)
+from bss.train.supervised import segmentation_loss, supervised_loss
 
 ROOT = Path(__file__).resolve().parents[1]
-SCOPE = "resnet_v1_50"
+SCOPE = "resnet_v2_50"  # the public code's since 2019-03-04; resnet_v1_50 before (both load)
 PUBLIC_COUNTS = {11: 30_151_558, 20: 30_177_550, 37: 30_254_934}  # the module docstring's numbers
 
 
-def retraced_public_variables(outputs: int) -> dict[str, tuple[int, ...]]:
-    """TF name -> shape of every variable the public code creates, retraced call by call from AdapNet_pp._setup
-    and network_base's conv_batchN_relu, aconv_batchN_relu, tconv2d and unit_0/1/3/4 (their own scopes)."""
+def retraced_public_variables(outputs: int, top: str = SCOPE) -> dict[str, tuple[int, ...]]:
+    """TF name -> shape of every variable the public code creates inside variable_scope `top`, retraced call by
+    call from AdapNet_pp._setup and network_base's conv_batchN_relu, aconv_batchN_relu, tconv2d and unit_0/1/3/4
+    (their own scopes)."""
     found = {}
 
     def bn(scope, c):
         for name in ("gamma", "beta", "moving_mean", "moving_variance"):
-            found[f"{SCOPE}/{scope}/BatchNorm/{name}"] = (c,)
+            found[f"{top}/{scope}/BatchNorm/{name}"] = (c,)
 
     def kernel(scope, shape):
-        found[f"{SCOPE}/{scope}/weights"] = shape
+        found[f"{top}/{scope}/weights"] = shape
 
     def conv_bn(scope, k, cin, cout):  # conv_batchN_relu and aconv_batchN_relu
         kernel(scope, (k, k, cin, cout))
@@ -117,6 +121,11 @@ def loaded(model):
 
 def test_the_variable_map_is_the_public_codes(model):
     assert public_variable_shapes(model) == retraced_public_variables(12)
+    # the names before 2019-03-04: the same below the scope
+    assert public_variable_shapes(model, "resnet_v1_50") == retraced_public_variables(12, "resnet_v1_50")
+    assert TF_SCOPES == ("resnet_v1_50", "resnet_v2_50")
+    with pytest.raises(ValueError, match=r"scope: expected one of \['resnet_v1_50', 'resnet_v2_50'\], got 'resnet_50'"):
+        public_variables(model, "resnet_50")
 
 
 def test_a_few_variables_written_out_from_the_public_code(model):
@@ -171,6 +180,42 @@ def test_loading_puts_kernels_where_the_public_code_uses_them(loaded):
     assert torch.equal(model.aspp.pool[1].running_var, torch.from_numpy(pool_var))
 
 
+def test_either_scope_loads_the_same_tensors_and_is_returned(loaded):
+    model, tensors = loaded
+    net = build_model("adapnet", variant="public", num_classes=11)
+    expected = model.state_dict()
+    for scope in TF_SCOPES:
+        for value in net.state_dict().values():  # parameters and statistics, all but the BatchNorm counters
+            if value.is_floating_point():
+                value.zero_()
+        renamed = {name.replace(SCOPE, scope, 1): value for name, value in tensors.items()}
+        assert load_public_variables(net, renamed) == scope == checkpoint_scope(renamed)
+        assert all(torch.equal(value, expected[key]) for key, value in net.state_dict().items()), scope
+
+
+def test_a_checkpoint_mixing_the_scopes_or_under_neither_is_one_error(model):
+    net = model
+    before = net.conv1.weight.clone()
+    tensors = random_variables(retraced_public_variables(12))
+    mixed = {**tensors, "resnet_v1_50/conv1/weights": tensors[f"{SCOPE}/conv1/weights"],
+             "resnet_v1_50/conv57/weights/Adam": np.zeros(1)}  # a slot is not a network variable: not counted
+    del mixed[f"{SCOPE}/conv1/weights"]
+    with pytest.raises(CheckpointError, match=r"^the checkpoint mixes the public AdapNet\+\+'s two scope names \(1 "
+                                              r"under resnet_v1_50/, e\.g\. resnet_v1_50/conv1/weights; 387 under "
+                                              r"resnet_v2_50/, e\.g\. resnet_v2_50/block1/unit_1/bottleneck_v1/"
+                                              r"conv1/BatchNorm/beta\); expected every network variable under one"):
+        load_public_variables(net, mixed)
+    unscoped = {name.split("/", 1)[1]: value for name, value in tensors.items()} | {"Global_Step": np.array(5)}
+    with pytest.raises(CheckpointError, match=r"^the checkpoint has no variable under resnet_v1_50/ or resnet_v2_50/, "
+                                              r"the public AdapNet\+\+'s scope names \(e\.g\. resnet_v2_50/conv1/"
+                                              r"weights\); it has e\.g\. block1/unit_1/bottleneck_v1/conv1/"
+                                              r"BatchNorm/beta \(388 network variables\)$"):
+        load_public_variables(net, unscoped)
+    with pytest.raises(CheckpointError, match=r"it has no network variable$"):
+        checkpoint_scope(["Global_Step", "beta1_power"])
+    assert torch.equal(net.conv1.weight, before)
+
+
 def test_optimizer_slots_and_counters_are_ignored():
     net = build_model("adapnet", variant="public", num_classes=11)
     tensors = random_variables(retraced_public_variables(12))
@@ -185,7 +230,7 @@ def test_optimizer_slots_and_counters_are_ignored():
 def test_a_wrong_class_count_says_so_and_changes_nothing():
     net = build_model("adapnet", variant="public", num_classes=11)
     before = net.conv1.weight.clone()
-    with pytest.raises(CheckpointError, match=r"resnet_v1_50/conv5/BatchNorm/beta: expected shape \(12,\), got "
+    with pytest.raises(CheckpointError, match=r"resnet_v2_50/conv5/BatchNorm/beta: expected shape \(12,\), got "
                                               r"\(21,\) \(the checkpoint has 21 outputs, void \+ 20 classes; the "
                                               r"model has void \+ 11: build it with num_classes=20\)"):
         load_public_variables(net, random_variables(retraced_public_variables(21)))
@@ -196,7 +241,7 @@ def test_a_wrong_shape_names_variable_expected_and_got():
     net = build_model("adapnet", variant="public", num_classes=11)
     tensors = random_variables(retraced_public_variables(12))
     tensors[f"{SCOPE}/conv7/weights"] = np.zeros((3, 3, 64, 32), np.float32)
-    with pytest.raises(CheckpointError, match=r"^resnet_v1_50/conv7/weights: expected shape \(3, 3, 64, 64\), "
+    with pytest.raises(CheckpointError, match=r"^resnet_v2_50/conv7/weights: expected shape \(3, 3, 64, 64\), "
                                               r"got \(3, 3, 64, 32\)$"):
         load_public_variables(net, tensors)
 
@@ -205,7 +250,7 @@ def test_a_missing_variable_is_named():
     net = build_model("adapnet", variant="public", num_classes=11)
     tensors = random_variables(retraced_public_variables(12))
     del tensors[f"{SCOPE}/conv57/BatchNorm/gamma"]
-    with pytest.raises(CheckpointError, match=r"resnet_v1_50/conv57/BatchNorm/gamma: missing from the checkpoint "
+    with pytest.raises(CheckpointError, match=r"resnet_v2_50/conv57/BatchNorm/gamma: missing from the checkpoint "
                                               r"\(1 of the public AdapNet\+\+'s 388 variables are\)"):
         load_public_variables(net, tensors)
 
@@ -214,7 +259,7 @@ def test_a_variable_without_a_place_is_named():
     net = build_model("adapnet", variant="public", num_classes=11)
     tensors = random_variables(retraced_public_variables(12))
     tensors[f"{SCOPE}/conv57/biases"] = np.zeros(256, np.float32)
-    with pytest.raises(CheckpointError, match=r"^resnet_v1_50/conv57/biases: no variable of the public AdapNet\+\+ "
+    with pytest.raises(CheckpointError, match=r"^resnet_v2_50/conv57/biases: no variable of the public AdapNet\+\+ "
                                               r"has this name"):
         load_public_variables(net, tensors)
     with pytest.raises(TypeError, match="expected an AdapNetPPPublic, got AdapNetPP"):
@@ -229,6 +274,83 @@ def test_same_padding_puts_the_odd_row_after():
     assert same_padding(5, 3, 2) == (1, 1)
     assert same_padding(64, 1, 2) == (0, 0)  # the strided 1x1 shortcuts
     assert same_padding(8, 3, 1) == (1, 1)
+
+
+def tf1_resize_by_the_formula(x: np.ndarray, out_h: int, out_w: int) -> np.ndarray:
+    """TF1 resize_bilinear (align_corners=False, half_pixel_centers=False) written out pixel by pixel in float32:
+    output (y, x) samples the input at (y * in_h / out_h, x * in_w / out_w), its lower neighbours floor(src),
+    its upper ones min(ceil(src), in - 1); top = tl + (tr - tl) * x_lerp, bottom likewise, then along y."""
+    in_h, in_w = x.shape[-2:]
+    out = np.empty(x.shape[:-2] + (out_h, out_w), np.float32)
+    sy, sx = np.float32(in_h) / np.float32(out_h), np.float32(in_w) / np.float32(out_w)
+    for oy in range(out_h):
+        fy = np.float32(oy) * sy
+        y0, y1, ly = int(np.floor(fy)), min(int(np.ceil(fy)), in_h - 1), fy - np.floor(fy)
+        for ox in range(out_w):
+            fx = np.float32(ox) * sx
+            x0, x1, lx = int(np.floor(fx)), min(int(np.ceil(fx)), in_w - 1), fx - np.floor(fx)
+            top = x[..., y0, x0] + (x[..., y0, x1] - x[..., y0, x0]) * lx
+            bottom = x[..., y1, x0] + (x[..., y1, x1] - x[..., y1, x0]) * lx
+            out[..., oy, ox] = top + (bottom - top) * ly
+    return out
+
+
+def test_tf1_resize_known_values_and_gradient():
+    x = torch.tensor([[0.0, 1.0], [2.0, 3.0]]).view(1, 1, 2, 2).requires_grad_()
+    y = resize_bilinear_tf1(x, (4, 4))
+    # rows sample input rows at 0, 0.5, 1, 1.5 -> clamped to 1; columns likewise
+    assert y[0, 0].tolist() == [[0.0, 0.5, 1.0, 1.0], [1.0, 1.5, 2.0, 2.0], [2.0, 2.5, 3.0, 3.0],
+                                [2.0, 2.5, 3.0, 3.0]]
+    # torch's half-pixel centres sample at (d + 0.5) / 2 - 0.5 = -0.25 (clamped), 0.25, 0.75, 1.25 (clamped)
+    half_pixel = F.interpolate(x.detach(), size=(4, 4), mode="bilinear", align_corners=False)
+    assert half_pixel[0, 0, 0].tolist() == [0.0, 0.25, 0.75, 1.0]
+    y.sum().backward()
+    # each input row's weights over the output rows: 1 + 0.5 = 1.5 and 0.5 + 1 + 1 = 2.5; the gradient their product
+    assert x.grad[0, 0].tolist() == [[2.25, 3.75], [3.75, 6.25]]
+
+
+@pytest.mark.parametrize("shape, size", [((2, 3, 4, 8), (16, 32)), ((1, 2, 2, 4), (16, 32)), ((1, 2, 5, 7), (9, 16)),
+                                         ((1, 1, 7, 9), (3, 4))])
+def test_tf1_resize_is_the_formula(shape, size):
+    x = torch.randn(shape, generator=torch.Generator().manual_seed(0))
+    assert np.array_equal(resize_bilinear_tf1(x, size).numpy(), tf1_resize_by_the_formula(x.numpy(), *size))
+
+
+@pytest.mark.parametrize("factor, shift", [(4, 1.5), (8, 3.5)])
+def test_tf1_resize_sits_before_torchs_bilinear(factor, shift):
+    """A ramp upsampled x4 (x8), as the aux heads are: TF1 gives d / factor at output d, torch's half-pixel bilinear
+    (d + 0.5) / factor - 0.5, the same ramp `shift` pixels later."""
+    ramp = torch.arange(6.0).view(1, 1, 1, 6)
+    d = torch.arange(6 * factor, dtype=torch.float32)
+    tf1 = resize_bilinear_tf1(ramp, (1, 6 * factor))[0, 0, 0]
+    half_pixel = F.interpolate(ramp, size=(1, 6 * factor), mode="bilinear", align_corners=False)[0, 0, 0]
+    inside = slice(factor, 5 * factor)
+    assert torch.equal(tf1, (d / factor).clamp_max(5.0))  # held at the last pixel past it
+    assert torch.equal(half_pixel[inside], (d[inside] - shift) / factor)
+
+
+def test_the_public_variants_aux_losses_upsample_as_tf1():
+    torch.manual_seed(0)
+    model = build_model("adapnet", variant="public", num_classes=11).train()
+    model.set_dropout(False)  # the same logits in both passes; BatchNorm on the batch's statistics, as in stage 1
+    depth_net = DispNet(0.0625)
+    images = torch.rand(2, 1, 3, 32, 64)
+    labels = torch.randint(0, 11, (2, 1, 32, 64))
+    labels[:, :, :4] = 255  # some void
+    batch = {"images": images, "depth": torch.full((2, 1, 1, 32, 64), 10.0), "labels": labels}
+    nets = {"depth": depth_net.eval(), "seg": model}
+    with torch.no_grad():
+        _, terms = supervised_loss(nets, batch)
+        logits = model(images[:, 0])
+        target = labels[:, 0]
+        valid = (target != 255).sum()
+        by_hand = sum(w * F.cross_entropy(resize_bilinear_tf1(z, (32, 64)) if z.shape[-1] != 64 else z, target,
+                                          ignore_index=255, reduction="sum") / valid
+                      for w, z in zip(LOSS_WEIGHTS, logits))
+        torch_way = segmentation_loss(logits, target, "torchvision")
+    assert torch.allclose(terms["segmentation"], by_hand, rtol=1e-6, atol=0)
+    assert segmentation_loss(logits, target, "public") == terms["segmentation"]
+    assert abs(torch_way - by_hand) > 1e-4  # the half-pixel upsampling gives another loss
 
 
 def test_stride_2_conv_on_4x4_pads_bottom_right_as_tf():

@@ -13,12 +13,16 @@ import pytest
 import torch
 
 import fixtures_paper
+from bss.config import parse_params, read_yaml
 from bss.data.classes import CLASSES
 from bss.nets import AdapNetPPPublic, CheckpointError, build_model, load_model
 from bss.nets.adapnet_public_variables import load_public_variables, public_variable_shapes, public_variables
 from bss.nets.import_adapnet import main
 from bss.nets.tf_checkpoint import TFCheckpointError, write_checkpoint
+from bss.train.supervised import given_segmentation
 from stages.cli import run_main
+
+ROOT = Path(__file__).resolve().parents[1]
 
 SCOPE = fixtures_paper.ADAPNET_SCOPE
 RELEASE = fixtures_paper.ADAPNET_RELEASES["cs"]  # the README's Cityscapes RGB zip, void + 11 classes
@@ -86,12 +90,13 @@ def test_release_zip_imports_with_a_summary_line_and_a_record(imported, release)
     out, lines, model, meta = imported
     zip_path, _ = release
     assert lines == [f"{out / 'seg.pt'}: 391 variables read from {RELEASE}.zip (3 optimizer slots and bookkeeping "
-                     f"ignored), 388 tensors set (30,151,558 parameters), classes: void + 11 of cs (void dropped in "
-                     f"forward)"]
+                     f"ignored), 388 tensors set from scope resnet_v2_50 (30,151,558 parameters), classes: void + 11 "
+                     f"of cs (void dropped in forward)"]
     assert isinstance(model, AdapNetPPPublic) and model.num_classes == 11
-    assert meta["cfg"] == {"num_classes": 11, "width": 1.0, "dropout": 0.5, "variant": "public"}
+    assert meta["cfg"] == {"num_classes": 11, "width": 1.0, "dropout": 0.7, "variant": "public"}
     assert meta["extra"] == {"variant": "public", "dataset": "cs", "classes": list(CLASSES["cs"]),
-                             "source": f"{RELEASE}.zip", "sha256": {f"{RELEASE}.zip": sha256(zip_path)}}
+                             "tf_scope": "resnet_v2_50", "source": f"{RELEASE}.zip",
+                             "sha256": {f"{RELEASE}.zip": sha256(zip_path)}}
     assert sorted(p.name for p in zip_path.parent.iterdir()) == [RELEASE, f"{RELEASE}.zip"]  # nothing extracted here
     assert sorted(p.name for p in out.iterdir()) == ["seg.pt"]
 
@@ -119,6 +124,57 @@ def test_the_imported_net_computes_what_the_directly_loaded_one_does(imported, r
     assert [tuple(z.shape) for z in got] == [(1, 11, 32, 64), (1, 11, 8, 16), (1, 11, 4, 8)]
     for a, b in zip(got, expected):
         assert torch.isfinite(a).all() and torch.equal(a, b)
+
+
+def test_releases_under_either_scope_give_the_same_seg_pt(imported, reference, tmp_path, capsys):
+    """The release saved under the public code's scope before 2019-03-04 (the `imported` one: since): the same
+    tensors, the scope found printed and recorded."""
+    _, tensors = reference
+    zip_path = fixtures_paper.write_adapnet_release(tmp_path, "cs", tensors, EXTRA, scope="resnet_v1_50")
+    main([str(zip_path), "--dataset", "cs", "--out", str(tmp_path / "out")])
+    assert "388 tensors set from scope resnet_v1_50 (30,151,558 parameters)" in capsys.readouterr().out
+    old, new = (torch.load(path, weights_only=True) for path in (tmp_path / "out" / "seg.pt", imported[0] / "seg.pt"))
+    assert (old["extra"]["tf_scope"], new["extra"]["tf_scope"]) == ("resnet_v1_50", "resnet_v2_50")
+    assert old["cfg"] == new["cfg"] and old["state_dict"].keys() == new["state_dict"].keys()
+    assert all(torch.equal(value, new["state_dict"][key]) for key, value in old["state_dict"].items())
+    kernel = tensors[f"{SCOPE}/conv78/weights"]  # (1, 1, 256, void + 11), by its torch name
+    assert np.array_equal(old["state_dict"]["refine2.2.0.weight"].numpy(), in_torch_layout(kernel))
+
+
+def test_the_scannet_release_has_its_public_name_and_is_read(tmp_path):
+    beta = {f"{SCOPE}/conv0/BatchNorm/beta": np.zeros(3, np.float32)}
+    zip_path = fixtures_paper.write_adapnet_release(tmp_path, "sn", beta)
+    assert zip_path.name == "adapnet++_scannetv2_rgb.zip"  # the public README's link
+    with zipfile.ZipFile(zip_path) as archive:
+        assert f"adapnet++_scannetv2_rgb/{PREFIX}.index" in archive.namelist()
+    with pytest.raises(CheckpointError, match=f"^{SCOPE}/block1/unit_1/bottleneck_v1/conv1/BatchNorm/beta: missing"):
+        main([str(zip_path), "--dataset", "sn", "--out", str(tmp_path / "out")])
+
+
+def test_a_checkpoint_mixing_the_scopes_names_the_source(tmp_path):
+    prefix = tmp_path / RELEASE / PREFIX
+    write_checkpoint(prefix, {"resnet_v1_50/conv1/weights": np.zeros((7, 7, 3, 64), np.float32),
+                              "resnet_v2_50/conv0/BatchNorm/beta": np.zeros(3, np.float32)})
+    with pytest.raises(CheckpointError, match=re.escape(
+            f"{prefix}: the checkpoint mixes the public AdapNet++'s two scope names (1 under resnet_v1_50/, e.g. "
+            "resnet_v1_50/conv1/weights; 1 under resnet_v2_50/, e.g. resnet_v2_50/conv0/BatchNorm/beta)")):
+        main([str(prefix), "--dataset", "cs", "--out", str(tmp_path / "out")])
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_imported_dropout_is_the_public_codes_and_a_trainer_takes_the_params(imported):
+    """The rule (bss.nets.adapnet_public.PUBLIC_DROPOUT): the file records the drop probability its weights trained
+    with, keep_prob 0.3; a stage building a network to train from it (stage 1's given segmentation, stage 2's
+    student) passes models.adapnet.dropout, which load_model puts over the record."""
+    out, _, model, _ = imported
+    assert model.dropout == 0.7 and model.block4[2].dropout.p == 0.7
+    params = parse_params(read_yaml(ROOT / "params.yaml")).models.adapnet  # dropout 0.5
+    cfg = {"num_classes": 11, "width": 1.0, "dropout": params.dropout, "variant": "public"}  # as supervised.run's
+    net, meta = given_segmentation(out / "seg.pt", cfg, list(CLASSES["cs"]))
+    assert params.dropout == 0.5 and net.dropout == meta["cfg"]["dropout"] == 0.5
+    net.set_dropout(True)
+    assert net.block4[2].dropout.p == 0.5
+    assert torch.load(out / "seg.pt", weights_only=True)["cfg"]["dropout"] == 0.7  # the record stays
 
 
 def test_a_folder_replaces_with_force_and_records_index_and_data(release, imported, tmp_path, capsys):

@@ -149,7 +149,10 @@ def load_model(path: str | os.PathLike, arch: str | None = None, cfg: dict | Non
     """Rebuild the network saved at `path`; meta = {"arch", "cfg", "extra"}.
 
     If `arch` or `cfg` is given, the file must hold that arch with the same structural keys (STRUCTURAL);
-    other keys of `cfg` (dropout) override the saved ones. Anything else raises CheckpointError.
+    other keys of `cfg` (dropout) override the saved ones: a saved dropout is a record, the one the network was
+    built with when the file was written (an imported public checkpoint's: the public code's 0.7, the one its
+    weights trained with), and every stage that builds a network from a file passes its own,
+    models.adapnet.dropout. Anything else raises CheckpointError.
     """
     path = Path(path)
     blob = _read(path, map_location, "checkpoint")

@@ -17,7 +17,9 @@ Where it differs from the torchvision variant (bss.nets.adapnet), each as the pu
 - split 3x3s: res3d and res4c-res4f (unit_3) run the first half of their filters at dilation 1, the second half at
   dilation 2 (`MultiscaleConv`); every res5 unit (unit_4, both_atrous) runs all of them at dilation 2.
 - dropout on res5c's conv3 output before the addition (`DROPOUT_UNIT`; the public keep_prob 0.3 is a drop
-  probability of 0.7; here `dropout`, as in the torchvision variant).
+  probability of 0.7, `PUBLIC_DROPOUT`; here `dropout`, as in the torchvision variant).
+- the auxiliary losses' upsampling: TF1's tf.image.resize_images, whose bilinear samples output pixel d of an axis
+  at input coordinate d * in / out (`resize_bilinear_tf1`), not torch's half-pixel centres (bss.train.supervised).
 - the eASPP's image-pooling branch has a BatchNorm (`conv57`), so training needs >= 2 images per batch.
 - BatchNorm epsilon 1e-5 (torch's default), moving averages at decay 0.99 (torch momentum 0.01); no conv has a bias;
   kernels start as the public 'he' initializer's truncated normal.
@@ -65,6 +67,10 @@ UNITS = (
     (("atrous", 1, "input"), ("atrous", 1, None), ("atrous", 1, None)),
 )
 DROPOUT_UNIT = (4, 3)  # (block, unit), 1-based as the public names: res5c, `unit_index == 2` in `_setup`
+# The public code's drop probability (AdapNet_pp.py: keep_prob 0.3 while training). An imported checkpoint records
+# it as its cfg's dropout, the one its weights trained with; every stage that builds a network from a checkpoint
+# passes models.adapnet.dropout instead, which is what the network then trains with (bss.nets.load_model).
+PUBLIC_DROPOUT = 0.7
 
 
 def same_padding(size: int, kernel: int, stride: int) -> tuple[int, int]:
@@ -86,6 +92,31 @@ class SamePad(nn.Module):
         top, bottom = same_padding(x.shape[2], self.kernel, self.stride)
         left, right = same_padding(x.shape[3], self.kernel, self.stride)
         return F.pad(x, (left, right, top, bottom), value=self.value)
+
+
+def _tf1_bilinear_taps(in_size: int, out_size: int, device: torch.device) -> tuple[torch.Tensor, ...]:
+    """TF1 resize_bilinear's taps along one axis (image_resizer_state.h, resize_bilinear_op.cc, LegacyScaler):
+    output d samples the input at src = d * scale, scale = in / out in float32, between lower = floor(src) and
+    upper = min(ceil(src), in - 1) with weight lerp = src - floor(src) on upper. (out,) int64, int64, float32."""
+    scale = torch.tensor(in_size / out_size, dtype=torch.float32)  # a float64 quotient rounds as float32's would
+    src = torch.arange(out_size, dtype=torch.float32) * scale
+    floor = torch.floor(src)
+    lower = floor.long().clamp_min(0)
+    upper = torch.ceil(src).long().clamp_max(in_size - 1)
+    return lower.to(device), upper.to(device), (src - floor).to(device)
+
+
+def resize_bilinear_tf1(x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    """x (B, C, h, w) resized to `size` (H, W) as TF1's tf.image.resize_images does by default (resize_bilinear,
+    align_corners=False, half_pixel_centers=False), which the public code's auxiliary heads go through: no
+    half-pixel offset, so a x4 upsampling sits 1.5 output pixels before torch's align_corners=False bilinear and
+    a x8 one 3.5; past the last input pixel it holds that pixel. Along W first, then H, each as a + (b - a) * lerp
+    (TF's order of operations); differentiable in x."""
+    for dim, out_size in ((3, size[1]), (2, size[0])):
+        lower, upper, lerp = _tf1_bilinear_taps(x.shape[dim], out_size, x.device)
+        a, b = x.index_select(dim, lower), x.index_select(dim, upper)
+        x = a + (b - a) * lerp.to(x.dtype).view([-1 if d == dim else 1 for d in range(4)])
+    return x
 
 
 def _conv3x3(kind: str, channels: int, stride: int) -> nn.Module:

@@ -1,10 +1,12 @@
 """The variables of DeepSceneSeg/AdapNet-pp's TensorFlow checkpoints, and how they load onto AdapNetPPPublic.
 
-Names: the public train.py and evaluate.py build the network inside variable_scope 'resnet_v1_50' (`TF_SCOPE`).
-network_base creates each kernel as get_variable('') inside variable_scope 'weights', which TF names
-'<scope>/weights' (the empty name leaves the scope's own), and each BatchNorm's four as
-'<scope>/BatchNorm/gamma', 'beta', 'moving_mean', 'moving_variance'. No layer has a bias: only network_base's fc and
-conv_bias create 'biases', and AdapNet_pp calls neither. A unit's scope is 'block<b>/unit_<u>/bottleneck_v1'; its
+Names: the public train.py and evaluate.py build the network inside one variable_scope (`TF_SCOPES`):
+'resnet_v1_50' until 2019-03-04, 'resnet_v2_50' since (DeepSceneSeg/AdapNet-pp commit 7e02714; HEAD's evaluate.py
+restores the released checkpoints under it). The names below the scope are the same in both, so either loads; a
+checkpoint holds one (`checkpoint_scope`). Below it, network_base creates each kernel as get_variable('') inside
+variable_scope 'weights', which TF names '<layer>/weights' (the empty name leaves the scope's own), and each
+BatchNorm's four as '<layer>/BatchNorm/gamma', 'beta', 'moving_mean', 'moving_variance'. No layer has a bias: only
+network_base's fc and conv_bias create 'biases', and AdapNet_pp calls neither. A unit's scope is 'block<b>/unit_<u>/bottleneck_v1'; its
 'conv3/BatchNorm' is the one that normalises the unit's sum (bss.nets.adapnet_public: `bn3`).
 
 Kernels: TF conv2d's (h, w, in, out) -> torch Conv2d's (out, in, h, w), and TF conv2d_transpose's (h, w, out, in)
@@ -18,6 +20,7 @@ own (used only without a momentum) and keep their values.
 """
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,7 +29,7 @@ import torch
 from bss.nets import CheckpointError
 from bss.nets.adapnet_public import AdapNetPPPublic
 
-TF_SCOPE = "resnet_v1_50"
+TF_SCOPES = ("resnet_v1_50", "resnet_v2_50")  # the public code's scope until 2019-03-04, and since
 IGNORED = frozenset({"Adam", "Adam_1", "Momentum", "beta1_power", "beta2_power", "global_step", "Global_Step"})
 BATCHNORM = {"gamma": "weight", "beta": "bias", "moving_mean": "running_mean", "moving_variance": "running_var"}
 TRAINABLE = ("weights", "gamma", "beta")  # the last name parts of the public trainable variables
@@ -75,30 +78,37 @@ def _unit_names(scope: str, module: str, has_shortcut: bool) -> dict[str, str]:
     return names
 
 
-def _names(model: AdapNetPPPublic) -> dict[str, str]:
-    """TF variable name -> the model's state-dict key, for every public variable."""
+def _names(model: AdapNetPPPublic, top: str) -> dict[str, str]:
+    """TF variable name (under the scope `top`) -> the model's state-dict key, for every public variable."""
     names = {**_batchnorm("conv0", "input_bn"), **_kernel("conv1", "conv1"), **_batchnorm("conv1", "bn1")}
     for b, block in enumerate(model.blocks(), start=1):
         for u, unit in enumerate(block, start=1):
             names |= _unit_names(f"block{b}/unit_{u}/bottleneck_v1", f"block{b}.{u - 1}", unit.shortcut is not None)
     for scope, module in DECODER_SCOPES.items():
         names |= {**_kernel(scope, f"{module}.0"), **_batchnorm(scope, f"{module}.1")}
-    return {f"{TF_SCOPE}/{name}": key for name, key in names.items()}
+    return {f"{top}/{name}": key for name, key in names.items()}
 
 
 def _tf_shape(tensor: torch.Tensor) -> tuple[int, ...]:
     return tuple(tensor.permute(KERNEL_TO_TF).shape) if tensor.dim() == 4 else tuple(tensor.shape)
 
 
-def public_variables(model: AdapNetPPPublic) -> dict[str, PublicVariable]:
-    """Every variable of the public checkpoint `model` takes: TF name -> (state-dict key, TF shape)."""
+def _check_scope(scope: str) -> None:
+    if scope not in TF_SCOPES:
+        raise ValueError(f"scope: expected one of {list(TF_SCOPES)}, got {scope!r}")
+
+
+def public_variables(model: AdapNetPPPublic, scope: str = TF_SCOPES[-1]) -> dict[str, PublicVariable]:
+    """Every variable of the public checkpoint `model` takes, named under `scope` (one of TF_SCOPES; default the
+    public code's since 2019-03-04): TF name -> (state-dict key, TF shape)."""
+    _check_scope(scope)
     state = model.state_dict()
-    return {name: PublicVariable(key, _tf_shape(state[key])) for name, key in _names(model).items()}
+    return {name: PublicVariable(key, _tf_shape(state[key])) for name, key in _names(model, scope).items()}
 
 
-def public_variable_shapes(model: AdapNetPPPublic) -> dict[str, tuple[int, ...]]:
-    """TF name -> TF shape of every variable of the public checkpoint `model` takes."""
-    return {name: var.shape for name, var in public_variables(model).items()}
+def public_variable_shapes(model: AdapNetPPPublic, scope: str = TF_SCOPES[-1]) -> dict[str, tuple[int, ...]]:
+    """TF name -> TF shape of every variable of the public checkpoint `model` takes, named under `scope`."""
+    return {name: var.shape for name, var in public_variables(model, scope).items()}
 
 
 def is_trainable(name: str) -> bool:
@@ -109,6 +119,28 @@ def is_trainable(name: str) -> bool:
 def is_ignored(name: str) -> bool:
     """Whether `name` is an optimizer slot or bookkeeping (`IGNORED`), not a network variable."""
     return name.rsplit("/", 1)[-1] in IGNORED
+
+
+def checkpoint_scope(names: Iterable[str]) -> str:
+    """The one scope of TF_SCOPES that the network variables among `names` (all but `IGNORED`) sit under.
+
+    CheckpointError when they sit under both (a checkpoint mixing the public code's old and new names), or when
+    none sits under either (not a public AdapNet++ checkpoint); a name outside the one scope found is left for
+    load_public_variables to name.
+    """
+    network = sorted(name for name in names if not is_ignored(name))
+    found = {scope: [n for n in network if n.startswith(f"{scope}/")] for scope in TF_SCOPES}
+    present = [scope for scope in TF_SCOPES if found[scope]]
+    if len(present) > 1:
+        counts = "; ".join(f"{len(found[s])} under {s}/, e.g. {found[s][0]}" for s in present)
+        raise CheckpointError(f"the checkpoint mixes the public AdapNet++'s two scope names ({counts}); expected "
+                              f"every network variable under one of them (the public code's {TF_SCOPES[0]} until "
+                              f"2019-03-04, {TF_SCOPES[1]} since)")
+    if not present:
+        shown = f"e.g. {network[0]} ({len(network)} network variables)" if network else "no network variable"
+        raise CheckpointError(f"the checkpoint has no variable under {TF_SCOPES[0]}/ or {TF_SCOPES[1]}/, the public "
+                              f"AdapNet++'s scope names (e.g. {TF_SCOPES[1]}/conv1/weights); it has {shown}")
+    return present[0]
 
 
 def _to_torch(array: np.ndarray) -> torch.Tensor:
@@ -126,24 +158,26 @@ def _shape_error(name: str, expected: tuple[int, ...], got: tuple[int, ...], mod
     return message
 
 
-def load_public_variables(model: AdapNetPPPublic, tensors: dict[str, np.ndarray]) -> None:
+def load_public_variables(model: AdapNetPPPublic, tensors: dict[str, np.ndarray]) -> str:
     """Set every parameter and BatchNorm statistic of `model` from the public checkpoint's `tensors` (TF name ->
-    array, e.g. bss.nets.tf_checkpoint.read_checkpoint's), in place.
+    array, e.g. bss.nets.tf_checkpoint.read_checkpoint's), in place; returns the scope they were under.
 
-    Raises CheckpointError, before changing anything, naming the first (in name order) TF variable that has no
-    place in `model` (beyond `IGNORED`), the first of a wrong shape (expected and got; for the class layers, the
-    class counts), or the first that `model` needs and `tensors` lacks.
+    Raises CheckpointError, before changing anything, when the names are under both or neither of TF_SCOPES
+    (checkpoint_scope), or naming the first (in name order) TF variable that has no place in `model` (beyond
+    `IGNORED`), the first of a wrong shape (expected and got; for the class layers, the class counts), or the
+    first that `model` needs and `tensors` lacks.
     """
     if not isinstance(model, AdapNetPPPublic):
         raise TypeError(f"load_public_variables: expected an AdapNetPPPublic, got {type(model).__name__}")
-    expected = public_variables(model)
+    scope = checkpoint_scope(tensors)
+    expected = public_variables(model, scope)
     state = {}
     for name in sorted(tensors):
         if is_ignored(name):
             continue
         if name not in expected:
             raise CheckpointError(f"{name}: no variable of the public AdapNet++ has this name (expected one of its "
-                                  f"{len(expected)} variables, e.g. {TF_SCOPE}/conv1/weights; ignored: optimizer "
+                                  f"{len(expected)} variables, e.g. {scope}/conv1/weights; ignored: optimizer "
                                   f"slots and bookkeeping, {sorted(IGNORED)})")
         array = np.asarray(tensors[name])
         if tuple(array.shape) != expected[name].shape:
@@ -157,3 +191,4 @@ def load_public_variables(model: AdapNetPPPublic, tensors: dict[str, np.ndarray]
     if unset:
         raise CheckpointError(f"{unset[0]}: no public variable sets this model tensor ({len(unset)} unset)")
     model.load_state_dict(state, strict=False)
+    return scope

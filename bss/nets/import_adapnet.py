@@ -6,8 +6,11 @@ SOURCE is the release zip as the public README links it (a folder holding a TF c
 extracted to a temporary folder, removed afterwards), an extracted folder, or a checkpoint prefix
 (`.../model.ckpt-150000`, or its .index). Writes <out>/seg.pt (bss.nets.save_model, arch adapnet, cfg variant
 public): the `public` variant (bss.nets.adapnet_public) with the dataset's classes, void + C outputs, extra
-{variant, dataset, classes, source: the SOURCE's file name, sha256: {file name: sha256} of the zip, or of the
-.index and data files}. An existing <out>/seg.pt is kept and the import fails, unless --force replaces it; the
+{variant, dataset, classes, tf_scope: the variable scope its names were under (resnet_v1_50, the public code's
+until 2019-03-04, or resnet_v2_50 since: both load), source: the SOURCE's file name, sha256: {file name: sha256}
+of the zip, or of the .index and data files}. Its cfg's dropout is the public code's (keep_prob 0.3 on res5c),
+the one its weights trained with; every stage that builds a network from it passes models.adapnet.dropout
+instead (bss.nets.load_model's cfg). An existing <out>/seg.pt is kept and the import fails, unless --force replaces it; the
 file is written to a temporary name and renamed, so a failed import leaves no partial file.
 """
 from __future__ import annotations
@@ -25,13 +28,14 @@ from torch import nn
 from bss.data.classes import CLASSES
 from bss.io import file_sha256
 from bss.nets import CheckpointError, build_model, save_model
-from bss.nets.adapnet_public_variables import (CLASS_SCOPES, TF_SCOPE, is_ignored, load_public_variables,
+from bss.nets.adapnet_public import PUBLIC_DROPOUT
+from bss.nets.adapnet_public_variables import (CLASS_SCOPES, checkpoint_scope, is_ignored, load_public_variables,
                                                public_variables)
 from bss.nets.tf_checkpoint import checkpoint_files, read_checkpoint
 
 DATASETS = ("cs", "sn", "sun")  # the public releases with the project's classes: void + 11, 20 and 37
 OUTPUT_NAME = "seg.pt"
-OUTPUTS_VARIABLE = f"{TF_SCOPE}/{CLASS_SCOPES[0]}/weights"  # (1, 1, 256, void + C): where the class count shows
+OUTPUTS_LAYER = CLASS_SCOPES[0]  # its kernel, (1, 1, 256, void + C), is where the class count shows
 ZIP_JUNK = ("__MACOSX/",)  # resource forks that macOS's archiver adds beside each file
 
 
@@ -82,25 +86,27 @@ def read_source(source: Path) -> tuple[dict[str, np.ndarray], dict[str, str]]:
     return tensors, {path.name: file_sha256(path) for path in checkpoint_files(source)}
 
 
-def check_class_count(tensors: dict[str, np.ndarray], dataset: str) -> None:
-    """Raise CheckpointError when the checkpoint's outputs are not void + the classes of `dataset`; a missing or
-    malformed output layer is left for load_public_variables to name."""
-    kernel = tensors.get(OUTPUTS_VARIABLE)
+def check_class_count(tensors: dict[str, np.ndarray], dataset: str, scope: str) -> None:
+    """Raise CheckpointError when the checkpoint's outputs (its variables under `scope`) are not void + the classes
+    of `dataset`; a missing or malformed output layer is left for load_public_variables to name."""
+    name = f"{scope}/{OUTPUTS_LAYER}/weights"
+    kernel = tensors.get(name)
     if kernel is None or kernel.ndim != 4:
         return
     outputs, expected = kernel.shape[-1], len(CLASSES[dataset]) + 1
     if outputs != expected:
         fits = [ds for ds in DATASETS if len(CLASSES[ds]) + 1 == outputs]
         hint = f"; it fits --dataset {fits[0]}" if fits else ""
-        raise CheckpointError(f"{OUTPUTS_VARIABLE}: the checkpoint has {outputs} outputs (void + {outputs - 1} "
+        raise CheckpointError(f"{name}: the checkpoint has {outputs} outputs (void + {outputs - 1} "
                               f"classes, shape {kernel.shape}); --dataset {dataset} expects {expected} (void + "
                               f"{expected - 1} classes){hint}")
 
 
-def public_model(tensors: dict[str, np.ndarray], dataset: str) -> tuple[nn.Module, dict]:
-    """The `public` AdapNet++ for `dataset`, its every tensor set from the TF variables; and its cfg."""
-    check_class_count(tensors, dataset)
-    cfg = {"num_classes": len(CLASSES[dataset]), "width": 1.0, "variant": "public"}
+def public_model(tensors: dict[str, np.ndarray], dataset: str, scope: str) -> tuple[nn.Module, dict]:
+    """The `public` AdapNet++ for `dataset`, its every tensor set from the TF variables under `scope`; and its cfg
+    (with the public code's dropout: module docstring)."""
+    check_class_count(tensors, dataset, scope)
+    cfg = {"num_classes": len(CLASSES[dataset]), "width": 1.0, "dropout": PUBLIC_DROPOUT, "variant": "public"}
     model = build_model("adapnet", **cfg)
     load_public_variables(model, tensors)
     return model, cfg
@@ -114,15 +120,19 @@ def import_adapnet(source: Path, dataset: str, out: Path, force: bool = False) -
     if target.exists() and not force:
         raise FileExistsError(f"{target}: exists; kept (pass --force to replace it)")
     tensors, sha256 = read_source(source)
-    model, cfg = public_model(tensors, dataset)
-    extra = {"variant": "public", "dataset": dataset, "classes": list(CLASSES[dataset]), "source": source.name,
-             "sha256": sha256}
+    try:
+        scope = checkpoint_scope(tensors)
+    except CheckpointError as exc:
+        raise CheckpointError(f"{source}: {exc}") from None
+    model, cfg = public_model(tensors, dataset, scope)
+    extra = {"variant": "public", "dataset": dataset, "classes": list(CLASSES[dataset]), "tf_scope": scope,
+             "source": source.name, "sha256": sha256}
     save_model(target, model, "adapnet", cfg, extra)
     ignored = sum(map(is_ignored, tensors))
     parameters = sum(p.numel() for p in model.parameters())
     return (f"{target}: {len(tensors)} variables read from {source.name} ({ignored} optimizer slots and bookkeeping "
-            f"ignored), {len(public_variables(model))} tensors set ({parameters:,} parameters), classes: void + "
-            f"{cfg['num_classes']} of {dataset} (void dropped in forward)")
+            f"ignored), {len(public_variables(model, scope))} tensors set from scope {scope} ({parameters:,} "
+            f"parameters), classes: void + {cfg['num_classes']} of {dataset} (void dropped in forward)")
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -8,8 +8,11 @@ Choices (the paper names the losses, not these details):
   batch; the scales are summed. The outlier-mask head gets no gradient here (the paper leaves it to stage 2).
 - Segmentation: cross-entropy with void (255) ignored, on the main output and the two auxiliary outputs
   with the public AdapNet++ weights 1, 0.6 (1/4) and 0.5 (1/8) (`bss.nets.adapnet.LOSS_WEIGHTS`); auxiliary
-  logits are upsampled bilinearly to full resolution first, as the public code does. Each output's loss is the
-  mean over labelled pixels (the public code divides by all pixels; with void ignored this only rescales).
+  logits are upsampled bilinearly to full resolution first, as the public code does, each variant's way
+  (`AUX_UPSAMPLING`): the public variant's as the public code's TF1 tf.image.resize_images samples
+  (bss.nets.adapnet_public.resize_bilinear_tf1, no half-pixel offset), the torchvision variant's (this project's
+  own) with torch's half-pixel bilinear, as the depth loss. Each output's loss is the mean over labelled pixels
+  (the public code divides by all pixels; with void ignored this only rescales).
 - The two networks share no parameters, so their losses are simply added (Adam's per-parameter step makes a
   relative weight nearly irrelevant).
 - Given a segmentation checkpoint (`supervise.segmentation.<ds>`, the paper's public AdapNet++), stage 1 trains
@@ -29,6 +32,7 @@ from bss.data.classes import CLASSES, VOID
 from bss.data.snippets import MANIFEST, PreparedSplit, SnippetDataset, read_manifest
 from bss.nets import CheckpointError, build_model, load_model, save_model
 from bss.nets.adapnet import LOSS_WEIGHTS
+from bss.nets.adapnet_public import resize_bilinear_tf1
 from bss.nets.dispnet import MAX_DEPTH
 from bss.train.loop import (TrainResult, close_runtime, config_fingerprint, file_record, file_sha256, finish_state,
                             init_runtime, run_record, state_dir_for, train, write_json)
@@ -37,6 +41,8 @@ from bss.train.runtime import in_fp32
 TERMS = ("depth", "segmentation")
 # Key of depth.pt's extra: the median fx (pixels) of the training frames, the camera the depth is metric for.
 FOCAL_KEY = "focal_px"
+# Keys of a given segmentation checkpoint's extra (bss.nets.import_adapnet's) that config.json records.
+GIVEN_RECORD = ("source", "sha256", "dataset", "variant", "tf_scope")
 
 
 def depth_l1_loss(disps: list[torch.Tensor], depth: torch.Tensor) -> torch.Tensor:
@@ -63,12 +69,22 @@ def depth_l1_loss(disps: list[torch.Tensor], depth: torch.Tensor) -> torch.Tenso
     return total
 
 
-def segmentation_loss(logits: list[torch.Tensor], labels: torch.Tensor) -> torch.Tensor:
+def _half_pixel_bilinear(x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    return F.interpolate(x, size=size, mode="bilinear", align_corners=False)
+
+
+# models.adapnet.variant -> how its auxiliary logits (B, C, h, w) are upsampled to the labels' (H, W).
+AUX_UPSAMPLING = {"torchvision": _half_pixel_bilinear, "public": resize_bilinear_tf1}
+
+
+def segmentation_loss(logits: list[torch.Tensor], labels: torch.Tensor,
+                      variant: str = "torchvision") -> torch.Tensor:
     """Cross-entropy, void ignored, on the main and the two auxiliary outputs (AdapNet++'s 1, 0.6, 0.5).
 
     Args:
         logits: [(B, C, H, W), (B, C, H/4, W/4), (B, C, H/8, W/8)], main first.
         labels: (B, H, W) long class indices, 255 = void.
+        variant: the AdapNet++ variant that made the logits, which picks the upsampling (`AUX_UPSAMPLING`).
     Returns:
         scalar: weighted sum over the outputs of the mean cross-entropy over labelled pixels.
     """
@@ -79,9 +95,10 @@ def segmentation_loss(logits: list[torch.Tensor], labels: torch.Tensor) -> torch
     # Sum / count instead of the default mean: a batch whose labels are all void gives 0, not NaN.
     count = (labels != VOID).sum().clamp_min(1)
     total = logits[0].new_zeros(())
+    upsample = AUX_UPSAMPLING[variant]
     for weight, out in zip(LOSS_WEIGHTS, logits):
         if out.shape[-2:] != labels.shape[-2:]:
-            out = F.interpolate(out, size=labels.shape[-2:], mode="bilinear", align_corners=False)
+            out = upsample(out, labels.shape[-2:])
         total = total + weight * F.cross_entropy(out, labels, ignore_index=VOID, reduction="sum") / count
     return total
 
@@ -94,9 +111,10 @@ def supervised_loss(nets: Mapping[str, nn.Module], batch: dict) -> tuple[torch.T
     """
     images = batch["images"][:, 0]
     disps, logits = nets["depth"](images).disps, nets["seg"](images)
+    variant = getattr(nets["seg"], "module", nets["seg"]).variant  # through a DistributedDataParallel wrapper
     with in_fp32(images.device):
         depth = depth_l1_loss(list(disps), batch["depth"][:, 0])
-        seg = segmentation_loss(logits, batch["labels"][:, 0])
+        seg = segmentation_loss(logits, batch["labels"][:, 0], variant)
     return depth + seg, {"depth": depth, "segmentation": seg}
 
 
@@ -151,8 +169,8 @@ def run(*, dataset: str, data_dir: str | Path, out_dir: str | Path, live_dir: st
             seg, seg_record = build_model("adapnet", **seg_cfg, init=adapnet.init), "trained here"
         else:
             seg, given = given_segmentation(segmentation, seg_cfg, classes)
-            seg_record = {**file_record(segmentation), "extra": {k: v for k, v in given["extra"].items()
-                                                               if k in ("source", "sha256", "dataset", "variant")}}
+            seg_record = {**file_record(segmentation),
+                          "extra": {k: v for k, v in given["extra"].items() if k in GIVEN_RECORD}}
         nets = {"depth": depth, "seg": seg} if train_seg else {"depth": depth}
         config = {
             "stage": f"supervise_{dataset}", "dataset": dataset, "data": str(data_dir), "classes": classes,
