@@ -42,14 +42,14 @@ stages:
   # The road world against KITTI's real test drives it follows: motion, Table IV's trivial rows, a warp check
   drives:
     cmd: python -m stages.drives --dataset k --md reports/drives.md --metrics reports/drives.json --figure reports/figures/drives.png
-    deps: [stages/drives.py, stages/cli.py, bss/errors.py, bss/data, bss/evaluate/drives.py, bss/evaluate/odometry.py, bss/evaluate/baselines.py, bss/geometry.py, bss/loss_equations.py, bss/report/drives.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, splits/kitti/odometry_poses]
+    deps: [stages/drives.py, stages/report_cli.py, stages/cli.py, bss/errors.py, bss/data, bss/evaluate/drives.py, bss/evaluate/odometry.py, bss/evaluate/baselines.py, bss/geometry.py, bss/loss_equations.py, bss/report/drives.py, bss/report/markdown.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, splits/kitti/odometry_poses]
     params: [datasets.k, evaluate.ate_snippet]
     metrics: [reports/drives.json: {cache: false}]
     outs: [reports/drives.md: {cache: false}, reports/figures/drives.png: {cache: false}]
   # Each world through a perfect camera and through its own: brightness constancy and SSIM on true warps
   cameras:
     cmd: python -m stages.cameras --md reports/cameras.md --metrics reports/cameras.json --figure reports/figures/cameras.png
-    deps: [stages/cameras.py, stages/cli.py, bss/errors.py, bss/data, bss/evaluate/cameras.py, bss/evaluate/drives.py, bss/evaluate/odometry.py, bss/evaluate/baselines.py, bss/geometry.py, bss/loss_equations.py, bss/report/cameras.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, splits/kitti/odometry_poses]
+    deps: [stages/cameras.py, stages/report_cli.py, stages/cli.py, bss/errors.py, bss/data, bss/evaluate/cameras.py, bss/evaluate/drives.py, bss/evaluate/odometry.py, bss/evaluate/baselines.py, bss/geometry.py, bss/loss_equations.py, bss/report/cameras.py, bss/report/markdown.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, splits/kitti/odometry_poses]
     params: [datasets.cs, datasets.k, datasets.sn, datasets.sun]
     metrics: [reports/cameras.json: {cache: false}]
     outs: [reports/cameras.md: {cache: false}, reports/figures/cameras.png: {cache: false}]
