@@ -5,7 +5,9 @@ writes its outputs, as placeholders that say why: a folder gets MARKER (`{"not_r
 is that object, a figure is a PNG with the reason in words. The reason travels with the data: prepare_<ds>
 writes it into data/prepared/<ds>/, and every later stage finds it in an input folder (prepared data, a
 checkpoint) and passes it on, so an experiment that needs an absent dataset is not run, while the others run
-as before. tabulate marks such experiments' rows "not run".
+as before. tabulate marks such experiments' rows "not run". A stage that runs removes the placeholders a run
+without its data left (`clear`): DVC removes only declared outputs before it runs a stage, and a training stage's
+dvclive folder, which gets a placeholder, holds declared outputs but is not one itself.
 """
 from __future__ import annotations
 
@@ -51,3 +53,9 @@ def write_placeholders(reason_text: str, *, folders: Iterable[str | Path | None]
         from bss.report.figures import not_run_figure  # matplotlib only where a figure is asked for
 
         not_run_figure(path, reason_text)
+
+
+def clear(*folders: str | Path | None) -> None:
+    """Remove the MARKER of each of `folders` (None skipped): a stage's own outputs, before a real run."""
+    for folder in filter(None, folders):
+        (Path(folder) / MARKER).unlink(missing_ok=True)

@@ -42,6 +42,7 @@ def main(argv=None) -> dict:
                                    files=[args.metrics, Path(args.out) / "info.json"])
         print(f"eval_{args.exp}: not run ({reason})")
         return {not_run.KEY: reason}
+    not_run.clear(args.out, args.figures)
     exp = params.experiment(args.exp)
     metrics, info = evaluate_experiment(
         args.exp, args.data, {"sup": args.sup, "boot": args.boot, "self": args.selfsup}, supervised=exp.supervised,

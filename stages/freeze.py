@@ -27,6 +27,7 @@ def main(argv: list[str] | None = None) -> None:
         not_run.write_placeholders(reason, folders=[args.out])
         print(f"freeze_{args.dataset}: not run ({reason})")
         return
+    not_run.clear(args.out)
     freeze_checkpoint(args.checkpoint, args.out, args.dataset)
 
 

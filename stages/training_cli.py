@@ -32,12 +32,15 @@ def run_training_stage(doc: str, stage_args: Sequence[StageArg],
     params = load_params(args.params)
     inputs = [getattr(args, flag.lstrip("-").replace("-", "_")) for flag, kind, _ in stage_args if kind is Path]
     reason = not_run.reason(*inputs)
+    placeholders = [args.out, args.live, args.live / "plots" / "metrics"]
     if reason is not None:
         if is_main_process():
-            not_run.write_placeholders(reason, folders=[args.out, args.live, args.live / "plots" / "metrics"],
-                                       files=[args.live / "metrics.json"], figures=[args.curves])
+            not_run.write_placeholders(reason, folders=placeholders, files=[args.live / "metrics.json"],
+                                       figures=[args.curves])
             print(f"{Path(args.out).name}: not run ({reason}); placeholders in {args.out} and {args.live}")
         return
+    if is_main_process():
+        not_run.clear(*placeholders)
     warn_if_unpinned(params.reproducible)
     train(args, params)
     if args.curves and is_main_process():

@@ -64,3 +64,18 @@ def test_tabulate_marks_a_not_run_experiment_in_every_cell_and_gives_its_reason(
         assert ours and all("not run" in line and "—" not in line for line in ours), name
         assert any(f"not run ({REASON})" in line for line in table.made_from), name
     assert built["table1"].frame.query("numbers == 'ours'")["Mean"].isna().all()  # CSV cells stay empty
+
+
+def test_a_real_run_removes_the_placeholders_a_run_without_the_data_left(tmp_path, tiny_data):
+    """The dataset given back after a not-run: DVC removes the declared outputs but not reports/live/<stage>/, whose
+    placeholder the real run must remove itself (freeze's and evaluate's folders are cleared alike)."""
+    params = str(write_params(tmp_path / "params.yaml", {"supervise.steps": 2}))
+    m, live = tmp_path / "models", tmp_path / "live" / "supervise_sn"
+    stale = [m / "supervise_sn", live, live / "plots" / "metrics", m / "freeze_sn"]
+    not_run.write_placeholders(REASON, folders=stale, files=[live / "metrics.json"])
+    stage("supervise")(["--dataset", "sn", "--data", str(tiny_data("sn")), "--imported", str(tmp_path / "imported"),
+                        "--out", str(m / "supervise_sn"), "--live", str(live), "--params", params])
+    stage("freeze")(["--dataset", "sn", "--checkpoint", str(m / "supervise_sn"), "--out", str(m / "freeze_sn")])
+    assert not list(tmp_path.rglob(not_run.MARKER))
+    assert json.loads((live / "metrics.json").read_text())["step"] == 2
+    assert (m / "freeze_sn" / "teacher.json").is_file() and not_run.reason(m / "supervise_sn", m / "freeze_sn") is None
