@@ -205,6 +205,77 @@ def test_a_damaged_shard_left_in_partial_is_rendered_again(tmp_path):
     assert (out / "train_000.h5").read_bytes() == expected and read_all(out) == 4
 
 
+# ------------------------------------------------------------------------------------------ killed torchrun
+TORCHRUN = shutil.which("torchrun", path=str(Path(sys.executable).parent))
+
+
+@pytest.mark.skipif(TORCHRUN is None, reason="torchrun missing")
+def test_sigkill_of_torchrun_takes_its_workers_and_a_second_run_is_refused_while_they_live(tmp_path, tiny_data):
+    """torchrun starts its workers in sessions of their own: without the parent-death signal (bss.launcher) a
+    SIGKILL to the launcher's process group (as to `dvc repro`'s) left them training on into the resume state."""
+    import re
+
+    import torch
+
+    from bss.train.resume_state import StateInUseError, claim_state, release_state
+    from bss.train.runtime import Runtime
+
+    params = write_params(tmp_path / "params.yaml", {"supervise.steps": 100_000})  # it is killed long before
+    out, state = tmp_path / "supervise_cs", tmp_path / "supervise_cs.state"
+    args = ["--dataset", "cs", "--data", str(tiny_data("cs")), "--imported", str(tmp_path / "imported"),
+            "--out", str(out), "--live", str(tmp_path / "live"), "--params", str(params)]
+    proc = subprocess.Popen([TORCHRUN, "--standalone", "--nproc_per_node=2", "-m", "stages.supervise", *args],
+                            cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    try:
+        deadline = time.time() + 120
+        workers: list[psutil.Process] = []
+        while len(workers) < 2 or not (state / "last.pt").exists():  # both training, a checkpoint written
+            assert proc.poll() is None and time.time() < deadline, "the torchrun stage ended before it was killed"
+            workers = psutil.Process(proc.pid).children()
+            time.sleep(0.05)
+        holder = int((state / "lock").read_text())
+        assert holder in {w.pid for w in workers}
+        with pytest.raises(StateInUseError, match=re.escape(f"{state}: this stage's resume state is in use by "
+                                                            f"another run (pid {holder}); let it finish or stop it")):
+            claim_state(state, Runtime(torch.device("cpu")))  # what a second run of the stage does first
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    gone, alive = psutil.wait_procs(workers, timeout=20)
+    for orphan in alive:  # not to leave them training on when this fails
+        orphan.kill()
+    assert not alive, f"torchrun workers outlived their launcher: {alive}"
+    claim_state(state, Runtime(torch.device("cpu")))  # the kernel dropped the dead holder's lock
+    assert int((state / "lock").read_text()) == os.getpid()
+    release_state(state)
+
+
+PDEATHSIG_SCRIPT = textwrap.dedent("""
+    import ctypes, ctypes.util, sys
+    from bss import launcher
+
+    print(launcher.die_with_launcher())
+    signal = ctypes.c_int(-1)
+    ctypes.CDLL(ctypes.util.find_library("c")).prctl(2, ctypes.byref(signal))  # PR_GET_PDEATHSIG
+    print(signal.value, flush=True)
+    launcher._launcher = -1  # as if the launcher had died before the first call: the parent is another now
+    launcher.die_with_launcher()
+    print("still running")
+""")
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the parent-death signal is Linux's")
+def test_a_torchrun_worker_gets_sigkill_when_its_launcher_dies_and_stops_when_it_has_died():
+    worker = subprocess.run([sys.executable, "-c", PDEATHSIG_SCRIPT], env={**ENV, "TORCHELASTIC_RUN_ID": "t"},
+                            capture_output=True, text=True, timeout=60)
+    assert worker.returncode == 1 and worker.stdout.split() == ["True", str(int(signal.SIGKILL))], worker.stdout
+    assert worker.stderr.strip() == "bss: the launcher that started this torchrun worker (pid -1) has ended; stopping"
+    alone = subprocess.run([sys.executable, "-c", PDEATHSIG_SCRIPT], env=ENV, capture_output=True, text=True,
+                           timeout=60)  # one process outside torchrun: left as it was
+    assert alone.returncode == 0 and alone.stdout.split() == ["False", "0", "still", "running"]
+
+
 # ------------------------------------------------------------------------------------------ stage errors
 @pytest.mark.parametrize("stage, args", [
     ("supervise", ["--dataset", "cs", "--data", "{tmp}/absent", "--imported", "{tmp}/i", "--out", "{tmp}/m", "--live", "{tmp}/l"]),

@@ -6,6 +6,7 @@ import importlib
 import os
 import pickle
 import platform
+import shutil
 import signal
 import subprocess
 import sys
@@ -109,12 +110,45 @@ def test_resume_after_an_interruption_gives_the_uninterrupted_weights(tmp_path):
     with pytest.raises(KeyboardInterrupt):
         run(tmp_path / "cut", loss=crashing_loss)
     assert torch.load(tmp_path / "cut/state/last.pt", weights_only=True)["step"] == 4
+    logged = [r["step"] for r in csv.DictReader(open(tmp_path / "cut/live/plots/metrics/mse.tsv"), delimiter="\t")]
+    assert logged == ["2", "4", "6"]  # step 6 was logged after the checkpoint
     resumed, result = run(tmp_path / "cut")
     assert result.resumed_from == 4
     whole, _ = run(tmp_path / "whole")
     assert same_weights(resumed, whole)
     logged = [r["step"] for r in csv.DictReader(open(tmp_path / "cut/live/plots/metrics/mse.tsv"), delimiter="\t")]
     assert logged == [str(s) for s in range(2, 13, 2)]  # rows after the checkpoint were not duplicated
+    assert live_files(tmp_path / "cut") == live_files(tmp_path / "whole")
+
+
+def live_files(run_dir: Path) -> dict[str, bytes]:
+    return {str(f.relative_to(run_dir)): f.read_bytes() for f in sorted((run_dir / "live").rglob("*")) if f.is_file()}
+
+
+def test_a_run_resumed_after_dvc_removed_its_curve_writes_the_whole_curve(tmp_path):
+    """`dvc repro` removes a stage's declared outputs, dvclive's metrics.json and TSVs among them, before it reruns
+    the stage: the checkpoint's copy of them makes the resumed curve equal the uninterrupted one, byte for byte."""
+    calls = {"n": 0}
+
+    def crashing_loss(nets, batch):
+        calls["n"] += 1
+        if calls["n"] == 11:  # dies during step 11: last checkpoint is step 8
+            raise KeyboardInterrupt
+        return toy_loss(nets, batch)
+
+    with pytest.raises(KeyboardInterrupt):
+        run(tmp_path / "cut", loss=crashing_loss)
+    shutil.rmtree(tmp_path / "cut/live/plots/metrics")
+    (tmp_path / "cut/live/metrics.json").unlink()
+    resumed, result = run(tmp_path / "cut")
+    assert result.resumed_from == 8
+    whole, _ = run(tmp_path / "whole")
+    assert same_weights(resumed, whole)
+    files = live_files(tmp_path / "whole")
+    assert sorted(files) == ["live/metrics.json"] + [f"live/plots/metrics/{n}.tsv" for n in ("abs", "loss", "mse")]
+    rows = files["live/plots/metrics/mse.tsv"].decode().splitlines()
+    assert [r.split("\t")[0] for r in rows] == ["step"] + [str(s) for s in range(2, 13, 2)]
+    assert live_files(tmp_path / "cut") == files
 
 
 def test_lr_drop_multiplies_every_rate_from_its_step_and_a_resume_steps_at_the_same_rates(tmp_path, monkeypatch):

@@ -4,6 +4,7 @@ import copy
 import csv
 import importlib.util
 import json
+import shutil
 import statistics
 from pathlib import Path
 
@@ -359,12 +360,23 @@ def test_interrupted_bootstrap_resumes_to_the_uninterrupted_weights(chain, tmp_p
         stage("bootstrap")(args)
     assert torch.load(tmp_path / "boot.state/last.pt", weights_only=True)["step"] == 2
     assert not (tmp_path / "boot" / "depth.pt").exists()
+    # what `dvc repro` removes before it reruns the stage: its declared outputs (dvc.yaml)
+    for declared in (tmp_path / "boot", tmp_path / "live" / "plots" / "metrics"):
+        shutil.rmtree(declared)
+    (tmp_path / "live" / "metrics.json").unlink()
     calls.update(n=0, die_at=None)
     stage("bootstrap")(args)
     assert calls["n"] == TINY.bootstrap.steps - 2  # resumed, not restarted
     assert not (tmp_path / "boot.state").exists()  # a completed run leaves no resume state behind
     for name in ("depth.pt", "seg.pt", "pose.pt"):
         assert same(*states(tmp_path / "boot" / name, chain["models"] / "bootstrap_cs2cs" / name)), name
+    whole = chain["live"] / "bootstrap_cs2cs"  # the whole curve, as the uninterrupted run wrote it
+    files = sorted(f.relative_to(whole) for f in whole.rglob("*") if f.is_file())
+    assert Path("plots/metrics/loss.tsv") in files and Path("pose_warmup/plots/metrics/loss.tsv") in files
+    assert logged(whole, "loss") and len(logged(whole, "loss")) == TINY.bootstrap.steps // TINY.bootstrap.log_every
+    assert sorted(f.relative_to(tmp_path / "live") for f in (tmp_path / "live").rglob("*") if f.is_file()) == files
+    for f in files:
+        assert (tmp_path / "live" / f).read_bytes() == (whole / f).read_bytes(), f
 
 
 def test_depth_l1_ignores_pixels_without_depth_or_beyond_dispnets_range():

@@ -36,8 +36,8 @@ from bss.fused_losses import pixel_loss_path
 from bss.losses import SnippetTerms, snippet_loss, view_synthesis_terms
 from bss.nets import build_model, load_model, reestimate_batchnorm, save_model, to_device
 from bss.train.supervised import FOCAL_KEY
-from bss.train.loop import (TrainResult, close_runtime, config_fingerprint, file_record, file_sha256, finish_state,
-                            init_runtime, run_record, state_dir_for, train, write_json)
+from bss.train.loop import (TrainResult, claim_state, close_runtime, config_fingerprint, file_record, file_sha256,
+                            finish_state, init_runtime, release_state, run_record, state_dir_for, train, write_json)
 from bss.train.runtime import autocast, in_fp32
 
 TEACHER_FILES = {"depth": "teacher_depth.pt", "seg": "teacher_seg.pt"}
@@ -359,6 +359,7 @@ def run_bootstrap(*, exp: str, data_dir: str | Path, init_dir: str | Path, teach
     weights, smoothness_scale = smoothness_at_resolution(weights, data_dir)
     runtime = init_runtime(device, precision)
     try:
+        claim_state(state_dir_for(out_dir), runtime)  # the only run that uses it, or a clear error
         if schedule.batchnorm == "reestimate":  # teacher and student alike: the priors start at 0
             for net in (teacher_seg, seg):
                 to_device(net, runtime.device)
@@ -413,6 +414,7 @@ def run_bootstrap(*, exp: str, data_dir: str | Path, init_dir: str | Path, teach
             finish_state(state_dir_for(out_dir))
         return result
     finally:
+        release_state(state_dir_for(out_dir))
         close_runtime(runtime)
 
 
@@ -431,6 +433,7 @@ def run_selfsup(*, exp: str, data_dir: str | Path, out_dir: str | Path, live_dir
     weights, smoothness_scale = smoothness_at_resolution(weights, data_dir)
     runtime = init_runtime(device, precision)
     try:
+        claim_state(state_dir_for(out_dir), runtime)  # the only run that uses it, or a clear error
         torch.manual_seed(seed)
         depth_cfg = {"width": dispnet.width}
         pose_cfg = {"width": posenet.width, "output_scale": posenet.output_scale}
@@ -458,4 +461,5 @@ def run_selfsup(*, exp: str, data_dir: str | Path, out_dir: str | Path, live_dir
             finish_state(state_dir_for(out_dir))
         return result
     finally:
+        release_state(state_dir_for(out_dir))
         close_runtime(runtime)

@@ -19,11 +19,9 @@ torch's reductions split work by thread), so a resume state saved under another 
 from __future__ import annotations
 
 import copy
-import csv
 import hashlib
 import json
 import os
-import shutil
 import sys
 import time
 from dataclasses import dataclass, field
@@ -43,6 +41,8 @@ from bss.io import atomic_write
 from bss.io import file_record, file_sha256, write_json  # noqa: F401  (re-exported: the stages' trainers use them)
 from bss.nets import to_device
 from bss.report.timings import note_training
+from bss.train.resume_state import (claim_state, finish_state, live_files, release_state,  # noqa: F401  (re-exported)
+                                    restore_live, state_dir_for)
 from bss.train.runtime import (Runtime, autocast, close_runtime, init_runtime,  # noqa: F401  (re-exported)
                                is_main_process, resolve_device, run_record, set_cpu_allocator, set_cpu_threads,
                                set_deterministic)
@@ -123,18 +123,6 @@ class TrainResult:
     steps_per_s: float = float("nan")
 
 
-def state_dir_for(out_dir: str | Path) -> Path:
-    """Where a stage keeps its resume state: beside its output folder, not in it, because `dvc repro`
-    deletes a stage's outputs before running it and a killed run must still find its last checkpoint."""
-    out_dir = Path(out_dir)
-    return out_dir.with_name(out_dir.name + ".state")
-
-
-def finish_state(state_dir: str | Path) -> None:
-    """Drop the resume state of a run that completed (its weights are the stage's output now)."""
-    shutil.rmtree(state_dir, ignore_errors=True)
-
-
 def config_fingerprint(config: Mapping) -> str:
     """sha256 of a run's resolved config (JSON, sorted keys): the resume fingerprint of `train`."""
     return hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode()).hexdigest()
@@ -160,26 +148,14 @@ def _save_atomic(obj, path: Path) -> None:
     atomic_write(path, write)
 
 
-def _truncate_live(live_dir: Path, last_step: int) -> None:
-    """Drop dvclive rows logged after `last_step` (by a run killed after its last checkpoint)."""
-    for tsv in (live_dir / "plots" / "metrics").rglob("*.tsv"):
-        with open(tsv, newline="") as f:
-            rows = list(csv.reader(f, delimiter="\t"))
-        if not rows:
-            continue
-        col = rows[0].index("step")
-        kept = [rows[0]] + [r for r in rows[1:] if int(r[col]) <= last_step]
-        with open(tsv, "w", newline="") as f:
-            csv.writer(f, delimiter="\t", lineterminator=os.linesep).writerows(kept)
-
-
-def _open_live(live_dir: Path | None, resume_step: int):
+def _open_live(live_dir: Path | None, resume_step: int, kept: dict[str, str] | None):
+    """dvclive's logger of `live_dir`, resumed at `resume_step` from the files its checkpoint kept (`kept`)."""
     if live_dir is None:
         return None
     from dvclive import Live  # imported here: dvclive pulls in DVC, which only the main rank needs
 
-    if resume_step > 0:
-        _truncate_live(live_dir, resume_step)
+    if resume_step > 0 and kept is not None:
+        restore_live(live_dir, kept)
     # save_dvc_exp=False: a stage must not create git/DVC experiments as a side effect.
     return Live(str(live_dir), resume=resume_step > 0, dvcyaml=False, save_dvc_exp=False)
 
@@ -222,38 +198,39 @@ def _set_aside(ckpt_path: Path, reason: str, runtime: Runtime) -> int:
 
 
 def _resume(ckpt_path: Path, models: Mapping[str, nn.Module], optimizer: torch.optim.Optimizer,
-            fingerprint: str, code: dict[str, str], threads: int | None, runtime: Runtime) -> int:
-    """Load the resume state into `models` and `optimizer` and return its step, or return 0 leaving both as
-    they were: when it was saved with other settings, code, CPU thread count or precision (ignored), or cannot
-    be used (set aside)."""
+            fingerprint: str, code: dict[str, str], threads: int | None, runtime: Runtime
+            ) -> tuple[int, dict[str, str] | None]:
+    """Load the resume state into `models` and `optimizer` and return its step and the dvclive files it kept
+    (bss.train.resume_state.live_files), or return (0, None) leaving both as they were: when it was saved with
+    other settings, code, CPU thread count or precision (ignored), or cannot be used (set aside)."""
     try:
         state = torch.load(ckpt_path, map_location=runtime.device, weights_only=True)
         step = int(state["step"])
         saved_models, saved_fingerprint, saved_code = state["models"], state["fingerprint"], state.get("code")
     except Exception as exc:  # truncated, not a torch file, refused by weights_only, or not a resume state
-        return _set_aside(ckpt_path, f"unreadable resume state ({type(exc).__name__}: {exc})", runtime)
+        return _set_aside(ckpt_path, f"unreadable resume state ({type(exc).__name__}: {exc})", runtime), None
     if saved_fingerprint != fingerprint:
         if runtime.is_main:
             print(f"{ckpt_path}: saved by a run with other settings; starting from step 0", file=sys.stderr)
-        return 0
+        return 0, None
     if saved_code != code:
         if runtime.is_main:
             saved_code = saved_code if isinstance(saved_code, Mapping) else {}
             changed = sorted(k for k in set(code) | set(saved_code) if code.get(k) != saved_code.get(k))
             print(f"{ckpt_path}: saved by a run of other code ({', '.join(changed[:3])}"
                   f"{' ...' if len(changed) > 3 else ''} changed since); starting from step 0", file=sys.stderr)
-        return 0
+        return 0, None
     if state.get("cpu_threads") != threads:
         # The weights depend on the thread count (module docstring): a resumed run would match neither count's.
         if runtime.is_main:
             print(f"{ckpt_path}: saved by a run with {state.get('cpu_threads')} CPU threads, this one has {threads}; "
                   "starting from step 0", file=sys.stderr)
-        return 0
+        return 0, None
     if state.get("precision") != runtime.precision:  # the same reason: bf16 and fp32 steps round apart
         if runtime.is_main:
             print(f"{ckpt_path}: saved by a run in {state.get('precision')}, this one trains in {runtime.precision}; "
                   "starting from step 0", file=sys.stderr)
-        return 0
+        return 0, None
     initial = {name: {k: v.clone() for k, v in m.state_dict().items()} for name, m in models.items()}
     initial_optimizer = copy.deepcopy(optimizer.state_dict())
     try:
@@ -264,8 +241,8 @@ def _resume(ckpt_path: Path, models: Mapping[str, nn.Module], optimizer: torch.o
         for name, m in models.items():
             m.load_state_dict(initial[name])
         optimizer.load_state_dict(initial_optimizer)
-        return _set_aside(ckpt_path, f"does not fit the models ({type(exc).__name__}: {exc})", runtime)
-    return step
+        return _set_aside(ckpt_path, f"does not fit the models ({type(exc).__name__}: {exc})", runtime), None
+    return step, state.get("live")
 
 
 def make_optimizer(models: Mapping[str, nn.Module], lr: float | Mapping[str, float]) -> torch.optim.Adam:
@@ -310,7 +287,8 @@ def train(models: Mapping[str, nn.Module], loss_fn: LossFn, dataset: Dataset, *,
     Resumes from `<state_dir>/last.pt` when its config fingerprint, its code fingerprint (code_fingerprint),
     its CPU thread count and its precision match; a state from other settings, code, thread count or precision
     is ignored, an unreadable one set aside (`_resume`). Checkpoints every `checkpoint_every` steps and at the
-    end; a full disk raises bss.io.DiskFullError and keeps the previous checkpoint.
+    end, each with the dvclive files of `live_dir` up to its step, which a resumed run puts back before it logs on
+    (bss.train.resume_state); a full disk raises bss.io.DiskFullError and keeps the previous checkpoint.
     """
     runtime = runtime or Runtime(resolve_device("auto"))
     state_dir = Path(state_dir)
@@ -328,14 +306,16 @@ def train(models: Mapping[str, nn.Module], loss_fn: LossFn, dataset: Dataset, *,
     drop_step = round(lr_drop_at * steps)
 
     code = code_fingerprint(loss_fn)
-    start = _resume(ckpt_path, models, optimizer, fingerprint, code, threads, runtime) if ckpt_path.exists() else 0
+    start, kept_live = (_resume(ckpt_path, models, optimizer, fingerprint, code, threads, runtime)
+                        if ckpt_path.exists() else (0, None))
 
     nets = ddp_wrapped(models) if runtime.distributed else dict(models)
 
     sampler = StepSampler(len(dataset), batch_size, seed, steps, start, runtime.rank, runtime.world_size)
     loader = DataLoader(EpochIndexed(dataset), batch_sampler=sampler, num_workers=workers,
                         pin_memory=runtime.device.type == "cuda")
-    live = _open_live(Path(live_dir), start) if live_dir is not None and runtime.is_main else None
+    live_dir = Path(live_dir) if live_dir is not None and runtime.is_main else None
+    live = _open_live(live_dir, start, kept_live)
     bar = tqdm(total=steps, initial=start, desc=desc, disable=not (progress and runtime.is_main),
                dynamic_ncols=True, mininterval=1.0)
     result = TrainResult(steps=steps, resumed_from=start)
@@ -396,7 +376,7 @@ def train(models: Mapping[str, nn.Module], loss_fn: LossFn, dataset: Dataset, *,
             if checkpoint:
                 if runtime.is_main:
                     _save_atomic({"step": done, "fingerprint": fingerprint, "code": code, "cpu_threads": threads,
-                                  "precision": runtime.precision,
+                                  "precision": runtime.precision, "live": live_files(live_dir),
                                   "models": {k: m.state_dict() for k, m in models.items()},
                                   "optimizer": optimizer.state_dict()}, ckpt_path)
                 if runtime.distributed:

@@ -19,6 +19,7 @@ import torch.distributed as dist
 
 from bss.config import PRECISIONS
 from bss.cpu_pins import machine_record
+from bss.launcher import die_with_launcher
 
 
 @dataclass(frozen=True)
@@ -93,7 +94,8 @@ def in_fp32(device: torch.device) -> AbstractContextManager:
 
 def init_runtime(device: str = "auto", precision: str = "auto") -> Runtime:
     """Set up the device and its precision (`resolve_precision`), and the process group when launched by
-    torchrun (gloo on CPU, nccl on CUDA)."""
+    torchrun (gloo on CPU, nccl on CUDA); a torchrun worker dies with its launcher (bss.launcher)."""
+    die_with_launcher()  # again: a worker started without the stages package (tests, bench) is guarded first here
     world_size = int(os.environ.get("WORLD_SIZE", "1"))
     dev = resolve_device(device)
     set_deterministic(dev)  # before any CUDA work: cuBLAS reads its workspace setting once

@@ -30,8 +30,8 @@ from bss.data.snippets import MANIFEST, PreparedSplit, SnippetDataset, read_mani
 from bss.nets import CheckpointError, build_model, load_model, save_model
 from bss.nets.adapnet import LOSS_WEIGHTS
 from bss.nets.dispnet import MAX_DEPTH
-from bss.train.loop import (TrainResult, close_runtime, config_fingerprint, file_record, file_sha256, finish_state,
-                            init_runtime, run_record, state_dir_for, train, write_json)
+from bss.train.loop import (TrainResult, claim_state, close_runtime, config_fingerprint, file_record, file_sha256,
+                            finish_state, init_runtime, release_state, run_record, state_dir_for, train, write_json)
 from bss.train.runtime import in_fp32
 
 TERMS = ("depth", "segmentation")
@@ -142,6 +142,7 @@ def run(*, dataset: str, data_dir: str | Path, out_dir: str | Path, live_dir: st
                          f"supervised stage needs per-pixel {' and '.join(needed)}")
     runtime = init_runtime(device, precision)
     try:
+        claim_state(state_dir_for(out_dir), runtime)  # the only run that uses it, or a clear error
         torch.manual_seed(seed)
         depth_cfg = {"width": dispnet.width}
         seg_cfg = {"num_classes": len(classes), "width": adapnet.width, "dropout": adapnet.dropout,
@@ -182,4 +183,5 @@ def run(*, dataset: str, data_dir: str | Path, out_dir: str | Path, live_dir: st
             finish_state(state_dir_for(out_dir))
         return result
     finally:
+        release_state(state_dir_for(out_dir))
         close_runtime(runtime)
