@@ -65,6 +65,19 @@ def run(tmp: Path, loss=toy_loss, steps: int = 12, lr: float = 0.03, **kw):
     return model, result
 
 
+def crashing_at(call: int):
+    """toy_loss, but its `call`-th call raises KeyboardInterrupt: a run killed during that step."""
+    calls = {"n": 0}
+
+    def loss(nets, batch):
+        calls["n"] += 1
+        if calls["n"] == call:
+            raise KeyboardInterrupt
+        return toy_loss(nets, batch)
+
+    return loss
+
+
 def same_weights(a: nn.Module, b: nn.Module) -> bool:
     return all(torch.equal(x, y) for x, y in zip(a.state_dict().values(), b.state_dict().values()))
 
@@ -99,16 +112,8 @@ def test_rerun_is_bitwise_identical_and_a_finished_run_is_not_repeated(tmp_path)
 
 
 def test_resume_after_an_interruption_gives_the_uninterrupted_weights(tmp_path):
-    calls = {"n": 0}
-
-    def crashing_loss(nets, batch):
-        calls["n"] += 1
-        if calls["n"] == 7:  # dies during step 7: last checkpoint is step 4
-            raise KeyboardInterrupt
-        return toy_loss(nets, batch)
-
     with pytest.raises(KeyboardInterrupt):
-        run(tmp_path / "cut", loss=crashing_loss)
+        run(tmp_path / "cut", loss=crashing_at(7))  # dies during step 7: last checkpoint is step 4
     assert torch.load(tmp_path / "cut/state/last.pt", weights_only=True)["step"] == 4
     logged = [r["step"] for r in csv.DictReader(open(tmp_path / "cut/live/plots/metrics/mse.tsv"), delimiter="\t")]
     assert logged == ["2", "4", "6"]  # step 6 was logged after the checkpoint
@@ -128,16 +133,8 @@ def live_files(run_dir: Path) -> dict[str, bytes]:
 def test_a_run_resumed_after_dvc_removed_its_curve_writes_the_whole_curve(tmp_path):
     """`dvc repro` removes a stage's declared outputs, dvclive's metrics.json and TSVs among them, before it reruns
     the stage: the checkpoint's copy of them makes the resumed curve equal the uninterrupted one, byte for byte."""
-    calls = {"n": 0}
-
-    def crashing_loss(nets, batch):
-        calls["n"] += 1
-        if calls["n"] == 11:  # dies during step 11: last checkpoint is step 8
-            raise KeyboardInterrupt
-        return toy_loss(nets, batch)
-
     with pytest.raises(KeyboardInterrupt):
-        run(tmp_path / "cut", loss=crashing_loss)
+        run(tmp_path / "cut", loss=crashing_at(11))  # dies during step 11: last checkpoint is step 8
     shutil.rmtree(tmp_path / "cut/live/plots/metrics")
     (tmp_path / "cut/live/metrics.json").unlink()
     resumed, result = run(tmp_path / "cut")
@@ -172,16 +169,8 @@ def test_lr_drop_multiplies_every_rate_from_its_step_and_a_resume_steps_at_the_s
     undropped, _ = run(tmp_path / "undropped")
     assert not same_weights(whole, undropped)
 
-    calls = {"n": 0}
-
-    def crashing_loss(nets, batch):
-        calls["n"] += 1
-        if calls["n"] == 10:  # dies in the first dropped step: the last checkpoint is step 8, before the drop
-            raise KeyboardInterrupt
-        return toy_loss(nets, batch)
-
-    with pytest.raises(KeyboardInterrupt):
-        run(tmp_path / "cut", loss=crashing_loss, lr_drop_at=0.75)
+    with pytest.raises(KeyboardInterrupt):  # dies in the first dropped step: the last checkpoint, 8, is before it
+        run(tmp_path / "cut", loss=crashing_at(10), lr_drop_at=0.75)
     seen.clear()
     resumed, result = run(tmp_path / "cut", lr_drop_at=0.75)
     assert result.resumed_from == 8 and seen == [[0.03]] + [[pytest.approx(0.003, rel=1e-12)]] * 3
