@@ -43,14 +43,20 @@ def claim_state(state_dir: str | Path, runtime: Runtime) -> None:
 
     Two runs writing one resume state (a rerun beside a killed run's workers that lived on, two shells) would
     each resume from what the other wrote. The main rank holds an exclusive flock on <state_dir>/lock, which
-    records its pid; the other ranks wait for the claim at a barrier (torchrun stops them when it fails).
-    Claiming a folder this process holds already does nothing.
+    records its pid; the other ranks wait for its claim and raise the same error when it fails. Claiming a
+    folder this process holds already does nothing.
     """
     key = os.path.abspath(state_dir)
+    refused = [""]  # the main rank's error message, sent to every rank
     if runtime.is_main and key not in _held:
-        _held[key] = _lock(Path(key))
+        try:
+            _held[key] = _lock(Path(key))
+        except StateInUseError as exc:
+            refused = [str(exc)]
     if runtime.distributed:
-        dist.barrier()
+        dist.broadcast_object_list(refused, src=0)
+    if refused[0]:
+        raise StateInUseError(refused[0])
 
 
 def _lock(state_dir: Path) -> int:
