@@ -26,8 +26,8 @@ from bss.params_yaml import read_yaml
 
 # The code each stage kind runs (its script, what it imports, the files it reads), one list per kind: a change in
 # any of them reruns the stages of that kind. tests/test_graph.py holds each list to the modules the script imports.
-# Every stage runs stages/__init__.py (the CPU pins), stages/cli.py (errors, timings) and reads the params.
-_BASE = ["stages/__init__.py", "bss/cpu_pins.py", "stages/cli.py", "bss/errors.py", "bss/not_run.py",
+# Every stage runs stages/__init__.py (the CPU pins, bss.launcher), stages/cli.py (errors, timings) and reads the params.
+_BASE = ["stages/__init__.py", "bss/cpu_pins.py", "bss/launcher.py", "stages/cli.py", "bss/errors.py", "bss/not_run.py",
          "bss/report/timings.py", "bss/io.py", "bss/config.py", "bss/params_yaml.py"]
 _SNIPPETS = "bss/data/snippets.py"
 _NETS = ["bss/train", "bss/nets", "bss/losses.py", "bss/fused_losses.py", "bss/csrc", "bss/loss_equations.py",
@@ -35,11 +35,11 @@ _NETS = ["bss/train", "bss/nets", "bss/losses.py", "bss/fused_losses.py", "bss/c
 _TRAIN = ["stages/training_cli.py", *_NETS]
 _WORLDS = ["bss/data", "bss/evaluate/drives.py", "bss/evaluate/odometry.py", "bss/evaluate/baselines.py",
            "bss/geometry.py", "bss/loss_equations.py", "bss/report/figures.py"]
+_REPORT = ["stages/report_cli.py", *_BASE, *_WORLDS, "bss/evaluate/__init__.py", "bss/report/markdown.py"]
 CODE = {
     "prepare": ["stages/prepare.py", *_BASE, "bss/data", "bss/report/figures.py"],
-    "drives": ["stages/drives.py", *_BASE, *_WORLDS, "bss/evaluate/__init__.py", "bss/report/drives.py"],
-    "cameras": ["stages/cameras.py", *_BASE, *_WORLDS, "bss/evaluate/__init__.py", "bss/evaluate/cameras.py",
-                "bss/report/cameras.py"],
+    "drives": ["stages/drives.py", *_REPORT, "bss/report/drives.py"],
+    "cameras": ["stages/cameras.py", *_REPORT, "bss/evaluate/cameras.py", "bss/report/cameras.py"],
     "supervise": ["stages/supervise.py", *_BASE, *_TRAIN],
     "freeze": ["stages/freeze.py", *_BASE, *_NETS],
     "bootstrap": ["stages/bootstrap.py", *_BASE, *_TRAIN],
