@@ -56,21 +56,21 @@ stages:
 
   supervise_cs:
     cmd: ${launch} -m stages.supervise --dataset cs --data data/prepared/cs --imported models/imported/cs --out models/supervise_cs --live reports/live/supervise_cs --curves reports/figures/training/supervise_cs.png
-    deps: [stages/supervise.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/cs, models/imported/cs]
+    deps: [stages/supervise.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/cs, models/imported/cs]
     params: &supervise_params [seed, device, precision, reproducible, models.dispnet, models.adapnet, supervise]
     outs: [models/supervise_cs]
     metrics: [reports/live/supervise_cs/metrics.json: {cache: false}]
     plots: [reports/live/supervise_cs/plots/metrics: {cache: false, x: step}, reports/figures/training/supervise_cs.png: {cache: false}]
   supervise_sn:
     cmd: ${launch} -m stages.supervise --dataset sn --data data/prepared/sn --imported models/imported/sn --out models/supervise_sn --live reports/live/supervise_sn --curves reports/figures/training/supervise_sn.png
-    deps: [stages/supervise.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/sn, models/imported/sn]
+    deps: [stages/supervise.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/sn, models/imported/sn]
     params: *supervise_params
     outs: [models/supervise_sn]
     metrics: [reports/live/supervise_sn/metrics.json: {cache: false}]
     plots: [reports/live/supervise_sn/plots/metrics: {cache: false, x: step}, reports/figures/training/supervise_sn.png: {cache: false}]
   supervise_sun:
     cmd: ${launch} -m stages.supervise --dataset sun --data data/prepared/sun --imported models/imported/sun --out models/supervise_sun --live reports/live/supervise_sun --curves reports/figures/training/supervise_sun.png
-    deps: [stages/supervise.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/sun, models/imported/sun]
+    deps: [stages/supervise.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/sun, models/imported/sun]
     params: *supervise_params
     outs: [models/supervise_sun]
     metrics: [reports/live/supervise_sun/metrics.json: {cache: false}]
@@ -78,41 +78,41 @@ stages:
 
   freeze_cs:
     cmd: python -m stages.freeze --dataset cs --checkpoint models/supervise_cs --out models/freeze_cs
-    deps: [stages/freeze.py, stages/__init__.py, bss/cpu_pins.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets.py, bss/io.py, bss/config.py, bss/params_yaml.py, models/supervise_cs]
+    deps: [stages/freeze.py, stages/__init__.py, bss/cpu_pins.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets, bss/io.py, bss/config.py, bss/params_yaml.py, models/supervise_cs]
     outs: [models/freeze_cs]
   freeze_sn:
     cmd: python -m stages.freeze --dataset sn --checkpoint models/supervise_sn --out models/freeze_sn
-    deps: [stages/freeze.py, stages/__init__.py, bss/cpu_pins.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets.py, bss/io.py, bss/config.py, bss/params_yaml.py, models/supervise_sn]
+    deps: [stages/freeze.py, stages/__init__.py, bss/cpu_pins.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets, bss/io.py, bss/config.py, bss/params_yaml.py, models/supervise_sn]
     outs: [models/freeze_sn]
   freeze_sun:
     cmd: python -m stages.freeze --dataset sun --checkpoint models/supervise_sun --out models/freeze_sun
-    deps: [stages/freeze.py, stages/__init__.py, bss/cpu_pins.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets.py, bss/io.py, bss/config.py, bss/params_yaml.py, models/supervise_sun]
+    deps: [stages/freeze.py, stages/__init__.py, bss/cpu_pins.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets, bss/io.py, bss/config.py, bss/params_yaml.py, models/supervise_sun]
     outs: [models/freeze_sun]
 
   bootstrap_sn2sn:
     cmd: ${launch} -m stages.bootstrap --exp sn2sn --data data/prepared/sn --init models/supervise_sn --teacher models/freeze_sn --out models/bootstrap_sn2sn --live reports/live/bootstrap_sn2sn --curves reports/figures/training/bootstrap_sn2sn.png
-    deps: [stages/bootstrap.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/sn, models/supervise_sn, models/freeze_sn]
+    deps: [stages/bootstrap.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/sn, models/supervise_sn, models/freeze_sn]
     params: [seed, device, precision, reproducible, models, bootstrap, experiments.sn2sn.supervised, experiments.sn2sn.weights, experiments.sn2sn.bootstrap, weights]
     outs: [models/bootstrap_sn2sn]
     metrics: [reports/live/bootstrap_sn2sn/metrics.json: {cache: false}]
     plots: [reports/live/bootstrap_sn2sn/plots/metrics: {cache: false, x: step}, reports/figures/training/bootstrap_sn2sn.png: {cache: false}]
   bootstrap_sun2sn:
     cmd: ${launch} -m stages.bootstrap --exp sun2sn --data data/prepared/sn --init models/supervise_sun --teacher models/freeze_sun --out models/bootstrap_sun2sn --live reports/live/bootstrap_sun2sn --curves reports/figures/training/bootstrap_sun2sn.png
-    deps: [stages/bootstrap.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/sn, models/supervise_sun, models/freeze_sun]
+    deps: [stages/bootstrap.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/sn, models/supervise_sun, models/freeze_sun]
     params: [seed, device, precision, reproducible, models, bootstrap.steps, bootstrap.batch_size, bootstrap.lr, bootstrap.pose_lr, bootstrap.pose_warmup_steps, bootstrap.scale_max, bootstrap.flip, bootstrap.lr_drop_at, bootstrap.checkpoint_every, bootstrap.log_every, bootstrap.workers, experiments.sun2sn.supervised, experiments.sun2sn.weights, experiments.sun2sn.bootstrap, weights.photometric, weights.ssim, weights.semantic_consistency, weights.semantic_prior]
     outs: [models/bootstrap_sun2sn]
     metrics: [reports/live/bootstrap_sun2sn/metrics.json: {cache: false}]
     plots: [reports/live/bootstrap_sun2sn/plots/metrics: {cache: false, x: step}, reports/figures/training/bootstrap_sun2sn.png: {cache: false}]
   bootstrap_cs2cs:
     cmd: ${launch} -m stages.bootstrap --exp cs2cs --data data/prepared/cs --init models/supervise_cs --teacher models/freeze_cs --out models/bootstrap_cs2cs --live reports/live/bootstrap_cs2cs --curves reports/figures/training/bootstrap_cs2cs.png
-    deps: [stages/bootstrap.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/cs, models/supervise_cs, models/freeze_cs]
+    deps: [stages/bootstrap.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/cs, models/supervise_cs, models/freeze_cs]
     params: [seed, device, precision, reproducible, models, bootstrap, experiments.cs2cs.supervised, experiments.cs2cs.weights, experiments.cs2cs.bootstrap, weights.photometric, weights.ssim, weights.semantic_consistency, weights.outlier, weights.depth_prior, weights.semantic_prior]
     outs: [models/bootstrap_cs2cs]
     metrics: [reports/live/bootstrap_cs2cs/metrics.json: {cache: false}]
     plots: [reports/live/bootstrap_cs2cs/plots/metrics: {cache: false, x: step}, reports/figures/training/bootstrap_cs2cs.png: {cache: false}]
   bootstrap_cs2k:
     cmd: ${launch} -m stages.bootstrap --exp cs2k --data data/prepared/k --init models/supervise_cs --teacher models/freeze_cs --out models/bootstrap_cs2k --live reports/live/bootstrap_cs2k --curves reports/figures/training/bootstrap_cs2k.png
-    deps: [stages/bootstrap.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/k, models/supervise_cs, models/freeze_cs]
+    deps: [stages/bootstrap.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/k, models/supervise_cs, models/freeze_cs]
     params: [seed, device, precision, reproducible, models, bootstrap.steps, bootstrap.batch_size, bootstrap.lr, bootstrap.pose_lr, bootstrap.scale_max, bootstrap.flip, bootstrap.lr_drop_at, bootstrap.batchnorm, bootstrap.checkpoint_every, bootstrap.log_every, bootstrap.workers, experiments.cs2k.supervised, experiments.cs2k.weights, experiments.cs2k.bootstrap, weights.photometric, weights.ssim, weights.semantic_consistency, weights.semantic_prior]
     outs: [models/bootstrap_cs2k]
     metrics: [reports/live/bootstrap_cs2k/metrics.json: {cache: false}]
@@ -122,14 +122,14 @@ stages:
   # losses only, on the data and with the schedule and weights of the bootstrapped run it is compared with.
   selfsup_k:
     cmd: ${launch} -m stages.selfsup --exp cs2k --data data/prepared/k --out models/selfsup_k --live reports/live/selfsup_k --curves reports/figures/training/selfsup_k.png
-    deps: [stages/selfsup.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/k]
+    deps: [stages/selfsup.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/k]
     params: [seed, device, precision, reproducible, models.dispnet, models.posenet, selfsup, experiments.cs2k.selfsup, weights.photometric, weights.ssim, experiments.cs2k.weights.smoothness, experiments.cs2k.weights.outlier]
     outs: [models/selfsup_k]
     metrics: [reports/live/selfsup_k/metrics.json: {cache: false}]
     plots: [reports/live/selfsup_k/plots/metrics: {cache: false, x: step}, reports/figures/training/selfsup_k.png: {cache: false}]
   selfsup_sn:
     cmd: ${launch} -m stages.selfsup --exp sn2sn --data data/prepared/sn --out models/selfsup_sn --live reports/live/selfsup_sn --curves reports/figures/training/selfsup_sn.png
-    deps: [stages/selfsup.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/sn]
+    deps: [stages/selfsup.py, stages/__init__.py, bss/cpu_pins.py, stages/training_cli.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/train, bss/nets, bss/losses.py, bss/fused_losses.py, bss/csrc, bss/loss_equations.py, bss/geometry.py, bss/data/snippets, bss/data/classes.py, bss/report/figures.py, bss/io.py, bss/config.py, bss/params_yaml.py, data/prepared/sn]
     params: [seed, device, precision, reproducible, models.dispnet, models.posenet, selfsup.batch_size, selfsup.lr, selfsup.pose_lr, selfsup.scale_max, selfsup.flip, selfsup.lr_drop_at, selfsup.checkpoint_every, selfsup.log_every, selfsup.workers, experiments.sn2sn.selfsup, weights.photometric, weights.ssim, weights.smoothness, weights.outlier]
     outs: [models/selfsup_sn]
     metrics: [reports/live/selfsup_sn/metrics.json: {cache: false}]
@@ -137,25 +137,25 @@ stages:
 
   eval_sn2sn:
     cmd: python -m stages.evaluate --exp sn2sn --data data/prepared/sn --sup models/supervise_sn --boot models/bootstrap_sn2sn --self models/selfsup_sn --metrics reports/metrics/sn2sn.json --out reports/eval/sn2sn --figures reports/figures/sn2sn
-    deps: [stages/evaluate.py, stages/__init__.py, bss/cpu_pins.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/evaluate, bss/report, bss/nets, bss/train/loop.py, bss/train/runtime.py, bss/io.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/config.py, bss/params_yaml.py, data/prepared/sn, models/supervise_sn, models/bootstrap_sn2sn, models/selfsup_sn]
+    deps: [stages/evaluate.py, stages/__init__.py, bss/cpu_pins.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/evaluate, bss/report, bss/nets, bss/train/loop.py, bss/train/runtime.py, bss/io.py, bss/geometry.py, bss/data/snippets, bss/data/classes.py, bss/config.py, bss/params_yaml.py, data/prepared/sn, models/supervise_sn, models/bootstrap_sn2sn, models/selfsup_sn]
     params: [device, evaluate, experiments.sn2sn.supervised, experiments.sn2sn.test]
     metrics: [reports/metrics/sn2sn.json: {cache: false}]
     outs: [reports/eval/sn2sn: {cache: false}, reports/figures/sn2sn: {cache: false}]
   eval_sun2sn:
     cmd: python -m stages.evaluate --exp sun2sn --data data/prepared/sn --sup models/supervise_sun --boot models/bootstrap_sun2sn --metrics reports/metrics/sun2sn.json --out reports/eval/sun2sn --figures reports/figures/sun2sn
-    deps: [stages/evaluate.py, stages/__init__.py, bss/cpu_pins.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/evaluate, bss/report, bss/nets, bss/train/loop.py, bss/train/runtime.py, bss/io.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/config.py, bss/params_yaml.py, data/prepared/sn, models/supervise_sun, models/bootstrap_sun2sn]
+    deps: [stages/evaluate.py, stages/__init__.py, bss/cpu_pins.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/evaluate, bss/report, bss/nets, bss/train/loop.py, bss/train/runtime.py, bss/io.py, bss/geometry.py, bss/data/snippets, bss/data/classes.py, bss/config.py, bss/params_yaml.py, data/prepared/sn, models/supervise_sun, models/bootstrap_sun2sn]
     params: [device, evaluate, experiments.sun2sn.supervised, experiments.sun2sn.test]
     metrics: [reports/metrics/sun2sn.json: {cache: false}]
     outs: [reports/eval/sun2sn: {cache: false}, reports/figures/sun2sn: {cache: false}]
   eval_cs2cs:
     cmd: python -m stages.evaluate --exp cs2cs --data data/prepared/cs --sup models/supervise_cs --boot models/bootstrap_cs2cs --metrics reports/metrics/cs2cs.json --out reports/eval/cs2cs --figures reports/figures/cs2cs
-    deps: [stages/evaluate.py, stages/__init__.py, bss/cpu_pins.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/evaluate, bss/report, bss/nets, bss/train/loop.py, bss/train/runtime.py, bss/io.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/config.py, bss/params_yaml.py, data/prepared/cs, models/supervise_cs, models/bootstrap_cs2cs]
+    deps: [stages/evaluate.py, stages/__init__.py, bss/cpu_pins.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/evaluate, bss/report, bss/nets, bss/train/loop.py, bss/train/runtime.py, bss/io.py, bss/geometry.py, bss/data/snippets, bss/data/classes.py, bss/config.py, bss/params_yaml.py, data/prepared/cs, models/supervise_cs, models/bootstrap_cs2cs]
     params: [device, evaluate, experiments.cs2cs.supervised, experiments.cs2cs.test]
     metrics: [reports/metrics/cs2cs.json: {cache: false}]
     outs: [reports/eval/cs2cs: {cache: false}, reports/figures/cs2cs: {cache: false}]
   eval_cs2k:
     cmd: python -m stages.evaluate --exp cs2k --data data/prepared/k --sup models/supervise_cs --boot models/bootstrap_cs2k --self models/selfsup_k --metrics reports/metrics/cs2k.json --out reports/eval/cs2k --figures reports/figures/cs2k
-    deps: [stages/evaluate.py, stages/__init__.py, bss/cpu_pins.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/evaluate, bss/report, bss/nets, bss/train/loop.py, bss/train/runtime.py, bss/io.py, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, bss/config.py, bss/params_yaml.py, data/prepared/k, models/supervise_cs, models/bootstrap_cs2k, models/selfsup_k]
+    deps: [stages/evaluate.py, stages/__init__.py, bss/cpu_pins.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/evaluate, bss/report, bss/nets, bss/train/loop.py, bss/train/runtime.py, bss/io.py, bss/geometry.py, bss/data/snippets, bss/data/classes.py, bss/config.py, bss/params_yaml.py, data/prepared/k, models/supervise_cs, models/bootstrap_cs2k, models/selfsup_k]
     params: [device, evaluate, experiments.cs2k.supervised, experiments.cs2k.test]
     metrics: [reports/metrics/cs2k.json: {cache: false}]
     outs: [reports/eval/cs2k: {cache: false}, reports/figures/cs2k: {cache: false}]

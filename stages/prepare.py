@@ -1,43 +1,15 @@
 """Stage prepare_<ds>: params `datasets.<ds>` -> data/prepared/<ds>/ (atomic) + a contact sheet PNG
-(bss.report.figures.contact_sheet).
+(bss.data.prepare; bss.report.figures.contact_sheet).
 
     python -m stages.prepare --dataset cs --out data/prepared/cs --figure reports/figures/prepared_cs.png
 """
 from __future__ import annotations
 
 import argparse
-import os
 import time
 
-from bss import not_run
-from bss.config import NOT_AVAILABLE, ConfigError, load_params
-from bss.data.snippets import write_prepared
-from bss.data.sources import SOURCES, camera_model
-from bss.report.figures import contact_sheet
-
-
-def prepare(dataset: str, params_path, out, figure=None, workers: int | None = None, progress: bool = True) -> dict:
-    """Prepare `datasets.<dataset>` of a params file into `out`; returns the manifest."""
-    params = load_params(params_path)
-    if dataset not in params.datasets:
-        raise ConfigError(f"{params_path}: no datasets.{dataset}; it has {sorted(params.datasets)}")
-    cfg = params.datasets[dataset]
-    if cfg.source == NOT_AVAILABLE:
-        reason = not_run.absent_dataset(dataset)
-        not_run.write_placeholders(reason, folders=[out], figures=[figure])
-        return {"source": cfg.source, "not_run": reason, "splits": {}}
-    if cfg.source not in SOURCES:
-        raise ConfigError(f"{params_path}: datasets.{dataset}.source {cfg.source!r} has no adapter here; "
-                          f"available: {sorted(SOURCES)}")
-    classes, splits = SOURCES[cfg.source](dataset, cfg)
-    workers = workers or min(2, os.cpu_count() or 1)
-    manifest = write_prepared(out, dataset=dataset, source=cfg.source, classes=classes, height=cfg.height,
-                              width=cfg.width, splits=splits, workers=workers, progress=progress, storage=cfg.storage,
-                              extra_manifest={"seed": int(cfg.seed), "options": dict(cfg.options or {}),
-                                              "root": cfg.root, "camera": camera_model(dataset, cfg)})
-    if figure:
-        contact_sheet(out, figure)
-    return manifest
+from bss.config import ConfigError
+from bss.data.prepare import prepare
 
 
 def main(argv=None) -> int:

@@ -12,7 +12,8 @@ from bss.config import ConfigError, DatasetConfig
 from bss.data import cityscapes
 from bss.data.realio import DatasetError
 from bss.data.snippets import PreparedSplit, write_prepared
-from fixtures_real import CS_CAMERA, CS_CLIP_AFTER, CS_CLIP_BEFORE, cs_frame_value, write_cityscapes
+from fixtures_real import (CS_CAMERA, CS_CLIP_AFTER, CS_CLIP_BEFORE, CS_SIZE, cs_frame_value, flat_rgb,
+                           write_cityscapes, write_png)
 
 H, W = 15, 32  # the 40x64 fixture keeps its top 30 rows (75%), then halves: nearest picks rows/cols 2r + 1, 2c + 1
 
@@ -127,6 +128,29 @@ def test_broken_camera_json_and_label_png_name_the_file(cs_root, tmp_path):
     label.write_bytes(b"not a png")
     with pytest.raises(DatasetError, match=r"bochum_000000_000313_gtFine_labelIds\.png: cannot decode"):
         splits["train"].load(splits["train"].items[1])
+
+
+def test_the_camera_files_tell_which_image_size_is_right(cs_root, tmp_path):
+    """Every image at half size: refused while the camera files are the released ones (principal point (31.5,
+    19.5), the middle of 64x40, outside that of 32x20), accepted once they are scaled with the images, giving the
+    intrinsics of the released tree (f / 2, (c + 0.5) / 2 - 0.5 at 32x20; the output size then needs no resize)."""
+    root = shutil.copytree(cs_root, tmp_path / "cs")
+    for image in (root / "leftImg8bit").glob("*/*/*.png"):
+        write_png(image, flat_rgb(CS_SIZE[0] // 2, CS_SIZE[1] // 2, 90))
+    _, splits = cityscapes.cityscapes_splits("cs", config(root, {"train": 1, "test": 1}))
+    first = root / "leftImg8bit" / "train" / "aachen" / "aachen_000000_000019_leftImg8bit.png"
+    camera = root / "camera" / "train" / "aachen" / "aachen_000000_000019_camera.json"
+    with pytest.raises(DatasetError, match=rf"{first} is 32x20, but its camera file {camera} puts the principal "
+                                           r"point at \(31\.5, 19\.5\), outside the middle of that image; .*frankfurt"
+                                           r".* 32x20.*released 2048x1024"):
+        splits["test"].load(splits["test"].items[0])
+    for camera in (root / "camera").glob("*/*/*.json"):
+        camera.write_text(json.dumps({**CS_CAMERA, "intrinsic": {"fx": 40.0, "fy": 41.0, "u0": 15.5, "v0": 9.5}}))
+    root = shutil.copytree(root, tmp_path / "scaled")  # another root: reference_size is cached per root
+    _, splits = cityscapes.cityscapes_splits("cs", config(root, {"train": 1, "test": 1}))
+    for name in ("train", "test"):
+        sample = splits[name].load(splits[name].items[0])
+        np.testing.assert_allclose(sample.intrinsics, [[40, 0, 15.5], [0, 41, 9.5], [0, 0, 1]])
 
 
 def test_prepare_through_write_prepared(cs_root, tmp_path):

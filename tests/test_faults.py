@@ -5,6 +5,7 @@ from __future__ import annotations
 import errno
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -22,7 +23,8 @@ from bss import io
 from bss.config import DatasetConfig
 from bss.data import cityscapes, snippets
 from bss.data.realio import DatasetError
-from bss.data.snippets import PreparedDataError, PreparedSplit, read_manifest
+from bss.data.snippets import PreparedDataError, PreparedSplit, read_manifest, write_prepared
+from bss.data.sources import SOURCES
 from conftest import make_prepared, write_params
 from fixtures_real import CS_SIZE, flat_rgb, write_cityscapes, write_png
 
@@ -93,6 +95,75 @@ def test_damaged_bytes_in_one_item_name_the_shard_when_that_item_is_read(prepare
         data[1]
 
 
+def storage_folder(folder: Path, storage: str) -> Path:
+    """Three items of the synthetic cs world's train split (frames with depth and labels) in `storage`, two
+    items a shard: item 2 of the split is item 0 of train_001.h5."""
+    cfg = DatasetConfig(source="synthetic", root=None, height=32, width=64, seed=11, splits={"train": 3},
+                        options={})
+    classes, sources = SOURCES["synthetic"]("cs", cfg)
+    write_prepared(folder, dataset="cs", source="synthetic", classes=classes, height=32, width=64, splits=sources,
+                   workers=1, shard_size=2, progress=False, storage=storage)
+    return folder
+
+
+def stored_bytes(shard: Path, dataset: str, item: int) -> tuple[int, int]:
+    """(file offset, length) of item's bytes of `dataset`: its gzip chunk, its contiguous row, or its first
+    encoded frame (PNG or JPEG bytes, found in the file)."""
+    with h5py.File(shard, "r") as f:
+        data = f[dataset]
+        if h5py.check_vlen_dtype(data.dtype) is not None:
+            frame = data[item, 0].tobytes()
+            return shard.read_bytes().index(frame), len(frame)
+        if data.chunks:
+            chunk = data.id.get_chunk_info(item)
+            return chunk.byte_offset, chunk.size
+        row = data.dtype.itemsize * int(np.prod(data.shape[1:]))
+        return data.id.get_offset() + item * row, row
+
+
+def change_8_bytes(shard: Path, offset: int, length: int) -> None:
+    raw = bytearray(shard.read_bytes())
+    middle = offset + length // 2 - 4
+    raw[middle:middle + 8] = bytes(b ^ 0x5A for b in raw[middle:middle + 8])
+    shard.write_bytes(bytes(raw))
+
+
+@pytest.mark.parametrize("storage", ["jpeg", "png", "raw"])
+def test_8_changed_bytes_of_a_stored_image_name_the_shard_the_item_and_the_field(tmp_path, storage):
+    folder = storage_folder(tmp_path / "cs", storage)
+    shard = folder / "train_001.h5"
+    clean = PreparedSplit(folder, "train")
+    first, before = clean[0].images, clean[2].images
+    del clean  # closes its files: HDF5 would serve a file it holds open from its caches
+    change_8_bytes(shard, *stored_bytes(shard, "images", 0))
+    data = PreparedSplit(folder, "train")
+    np.testing.assert_array_equal(data[0].images, first)  # the other shard reads as before
+    if storage == "jpeg":  # the damaged JPEG still decodes, to other pixels: only its checksum tells
+        with h5py.File(shard, "r") as f:
+            damaged = snippets.layout.decode_image(f["images"][0, 0], (32, 64, 3))
+        assert damaged.shape == (32, 64, 3) and (damaged != before[0]).any()
+    cause = r"OSError: .*filter returned failure" if storage == "raw" else r"CRC-32 [0-9a-f]{8} of the stored bytes"
+    with pytest.raises(PreparedDataError, match=rf"{shard}: damaged prepared data \(split 'train' item 2 \(item 0 "
+                                                rf"of this shard\), field 'images': {cause}.*rerun prepare_cs"):
+        data[2]
+    assert data[1].images.shape == (1, 32, 64, 3)
+
+
+def test_changed_bytes_of_an_uncompressed_field_are_caught_by_its_checksum(tmp_path):
+    """intrinsics and poses are stored as plain arrays (no gzip to object): the checksum alone catches them."""
+    folder = storage_folder(tmp_path / "cs", "raw")
+    shard = folder / "train_000.h5"
+    change_8_bytes(shard, *stored_bytes(shard, "intrinsics", 1))
+    data = PreparedSplit(folder, "train")
+    assert data[0].images.shape == (1, 32, 64, 3)
+    message = (rf"{shard}: damaged prepared data \(split 'train' item 1 \(item 1 of this shard\), field "
+               r"'intrinsics': CRC-32")
+    with pytest.raises(PreparedDataError, match=message):
+        data[1]
+    with pytest.raises(PreparedDataError, match=message):  # also where fx is read without the images
+        data.median_focal()
+
+
 # ------------------------------------------------------------------------------------------ Cityscapes
 def test_a_half_size_cityscapes_image_beside_full_size_ones_is_refused(tmp_path):
     root = write_cityscapes(tmp_path / "cs")
@@ -104,21 +175,49 @@ def test_a_half_size_cityscapes_image_beside_full_size_ones_is_refused(tmp_path)
     _, splits = cityscapes.cityscapes_splits("cs", cfg)
     train = splits["train"]
     assert train.load(train.items[0]).intrinsics[0, 0] == pytest.approx(80.0 * 32 / 64)  # aachen: full size
-    with pytest.raises(DatasetError, match=rf"{small}: image is 32x20, expected 64x40 like .*aachen"):
+    camera = root / "camera" / "train" / "bochum" / "bochum_000000_000313_camera.json"
+    with pytest.raises(DatasetError, match=rf"{small}: image is 32x20, but its camera file {camera} is for 64x40 "
+                                           r"images \(the size of .*aachen_000000_000019_leftImg8bit\.png"):
         train.load(train.items[1])
+
+
+def test_downsampled_cityscapes_training_images_are_named_on_a_line_of_their_own(tmp_path):
+    """Every training image (labeled and clip frames) at half size, val as released: the camera files (whose
+    principal point (31.5, 19.5) is the middle of 64x40, not of 32x20) say the training images are the odd ones;
+    the error is printed after the progress bar's line, not on it."""
+    root = write_cityscapes(tmp_path / "cs")
+    h, w = CS_SIZE
+    for folder in ("leftImg8bit", "leftImg8bit_sequence"):
+        for image in (root / folder / "train").glob("*/*.png"):
+            write_png(image, flat_rgb(h // 2, w // 2, 90))
+    params = write_params(tmp_path / "params.yaml", {"datasets.cs.source": "cityscapes", "datasets.cs.root": str(root),
+                                                      "datasets.cs.options": {},
+                                                      "datasets.cs.splits": {"train": 2, "test": 1}})  # 2 workers
+    cmd = [sys.executable, "-m", "stages.prepare", "--dataset", "cs", "--params", str(params), "--out",
+           str(tmp_path / "out"), "--workers", "2"]
+    proc = subprocess.run(cmd, cwd=ROOT, env=ENV, capture_output=True, timeout=120)  # bytes: "\r" stays "\r"
+    assert proc.returncode == 1
+    bar, newline, error = proc.stderr.decode().rpartition("\nprepare: ")  # the bar ended its line
+    assert newline and all(line.startswith("prepare cs:") for line in bar.replace("\r", "\n").split("\n") if line)
+    assert error.count("\n") == 1, proc.stderr  # and nothing after the error
+    image = rf"{root}/leftImg8bit/train/(aachen/aachen_000000_000019|bochum/bochum_000000_000313)_leftImg8bit\.png"
+    camera = rf"{root}/camera/train/\1_camera\.json"
+    assert re.match(rf"{image}: image is 32x20, but its camera file {camera} is for 64x40 images \(the size of "
+                    rf"{root}/leftImg8bit/val/frankfurt/frankfurt_000000_000294_leftImg8bit\.png", error), error
+    assert not (tmp_path / "out").exists()
 
 
 # ------------------------------------------------------------------------------------------ full disk
 def test_full_disk_during_prepare_names_the_shard_and_keeps_the_old_folder(tmp_path, monkeypatch):
     out = make_prepared(tmp_path / "cs", "cs", {"train": 2, "test": 2})
     before = {p.name: p.read_bytes() for p in out.iterdir()}
-    real_fill = snippets._fill_shard
+    real_fill = snippets.writers._fill_shard
 
     def fill_then_run_out_of_space(path, *args):
         real_fill(path, *args)
         raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(snippets, "_fill_shard", fill_then_run_out_of_space)
+    monkeypatch.setattr(snippets.writers, "_fill_shard", fill_then_run_out_of_space)
     with pytest.raises(io.DiskFullError, match=r"cs.partial/\w+_000.h5: the disk is full"):
         make_prepared(out, "cs", {"train": 3, "test": 2})  # other items: every shard is written again
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before

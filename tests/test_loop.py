@@ -302,7 +302,7 @@ def test_a_state_saved_before_the_loss_code_changed_is_not_resumed(tmp_path, mon
 
 def test_the_code_fingerprint_covers_every_bss_source_file():
     code = code_fingerprint(toy_loss)
-    assert {"bss/losses.py", "bss/train/loop.py", "bss/data/snippets.py", "tests/test_loop.py"} <= set(code)
+    assert {"bss/losses.py", "bss/train/loop.py", "bss/data/snippets/readers.py", "tests/test_loop.py"} <= set(code)
     assert code["bss/losses.py"] == __import__("hashlib").sha256((ROOT / "bss/losses.py").read_bytes()).hexdigest()
 
 

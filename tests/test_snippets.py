@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import functools
+import json
+import zlib
 from pathlib import Path
 
 import h5py
@@ -58,6 +60,14 @@ def test_round_trip_and_manifest(tmp_path):
     with h5py.File(tmp_path / "toy" / "snippets_000.h5") as f:  # one chunk per item: random access
         assert f["images"].chunks == (1, 3, H, W, 3)
         assert f["depth"].chunks[0] == 1 and f["labels"].chunks == (1, 3, H, W)
+        # each item's CRC-32s, of the bytes of each field as written (depth at its own size, in its dtype)
+        assert json.loads(f["checksums"].attrs["columns"]) == ["images", "intrinsics", "poses", "depth_size", "depth",
+                                                                "labels"]
+        want = fake_load(3, 101)
+        assert f["checksums"][1].tolist() == [zlib.crc32(want.images.tobytes()), zlib.crc32(want.intrinsics.tobytes()),
+                                              zlib.crc32(want.poses.tobytes()),
+                                              zlib.crc32(np.array([H // 2, W // 2 + 1], np.int32).tobytes()),
+                                              zlib.crc32(want.depth.tobytes()), zlib.crc32(want.labels.tobytes())]
     with pytest.raises(KeyError, match="no split 'test'"):
         PreparedSplit(tmp_path / "toy", "test")
 
@@ -249,9 +259,13 @@ def test_each_storage_reads_back_within_its_bounds_and_records_itself(tmp_path, 
                     assert 10 * np.log10(255.0 ** 2 / mse) > 38
 
 
-def test_an_unknown_storage_or_a_format_1_folder_is_refused(tmp_path):
+def test_an_unknown_storage_or_a_folder_of_format_1_or_2_is_refused(tmp_path):
     with pytest.raises(ValueError, match=r"storage: expected one of \['raw', 'png', 'jpeg'\], got 'tiff'"):
         _write(tmp_path / "toy", storage="tiff")
-    (tmp_path / "manifest.json").write_text('{"format_version": 1}')
-    with pytest.raises(ValueError, match="format_version 1, expected 2; prepare the dataset again"):
-        snippets.read_manifest(tmp_path)
+    _write(tmp_path / "toy", workers=1)
+    manifest = json.loads((tmp_path / "toy" / "manifest.json").read_text())
+    for version in (1, 2):  # shards without checksums: prepared again, not read unchecked
+        (tmp_path / "toy" / "manifest.json").write_text(json.dumps({**manifest, "format_version": version}))
+        with pytest.raises(ValueError, match=rf"format_version {version}, expected 3 \(format 1 and 2 shards hold no "
+                                             r"checksums\); prepare the dataset again \(dvc repro -f prepare_toy\)"):
+            PreparedSplit(tmp_path / "toy", "train")

@@ -67,28 +67,62 @@ def _crop_rows(height: int, keep_top: float) -> int:
     return int(round(height * keep_top))
 
 
+def camera_file(root: Path, split: str, city: str, stem: str) -> Path:
+    return root / "camera" / split / city / f"{stem}_camera.json"
+
+
+def _centred(size: tuple[int, int], K: np.ndarray) -> bool:
+    """Whether K's principal point lies in the middle third of an (H, W) image, as a camera file's does in the
+    image it describes: Cityscapes' (~1100, ~513) in 2048x1024, but outside the middle third of an image of half
+    (or 0.8 or 2 times) that size."""
+    h, w = size
+    return w / 3 <= K[0, 2] <= 2 * w / 3 and h / 3 <= K[1, 2] <= 2 * h / 3
+
+
 @functools.lru_cache(maxsize=None)
 def reference_size(root: str) -> tuple[Path, tuple[int, int]]:
-    """(first leftImg8bit image, its (H, W)): the size every image of the dataset must have.
+    """(a leftImg8bit image its camera file describes, its (H, W)): the size every image of the dataset must have.
 
-    The camera files hold intrinsics for the released size (2048x1024), so an image at another size beside the
-    others (a half-size copy) would be given intrinsics off by its scale, silently mixing fx within one split.
+    The camera files hold intrinsics for the released size (2048x1024), so an image at another size (a
+    downsampled copy, of one image or a whole split) would be given intrinsics off by its scale. The camera
+    files are the truth: the size is that of the first labeled image of train, else of val, whose camera file
+    puts the principal point in its middle (_centred); where neither does, the tree is refused, naming both.
     Cached per process: each prepare worker reads the one image once.
     """
+    refused, unreadable = [], None
     for split in ("train", "val"):
-        first = next(iter(sorted((Path(root) / "leftImg8bit" / split).glob("*/*_leftImg8bit.png"))), None)
-        if first is not None:
-            return first, read_rgb(first).shape[:2]
-    raise DatasetError(f"{Path(root) / 'leftImg8bit'}: no train/<city>/*_leftImg8bit.png or val/... images")
+        image = next(iter(sorted((Path(root) / "leftImg8bit" / split).glob("*/*_leftImg8bit.png"))), None)
+        if image is None:
+            continue
+        camera = camera_file(Path(root), split, image.parent.name, image.name[: -len("_leftImg8bit.png")])
+        try:
+            K, _ = read_camera(camera)
+        except DatasetError as error:  # raised again where its own item is read; the other split may tell the size
+            unreadable = unreadable or error
+            continue
+        size = read_rgb(image).shape[:2]
+        if _centred(size, K):
+            return image, size
+        refused.append(f"{image} is {size[1]}x{size[0]}, but its camera file {camera} puts the principal point at "
+                       f"({K[0, 2]:g}, {K[1, 2]:g}), outside the middle of that image")
+    if not refused:
+        raise unreadable or DatasetError(f"{Path(root) / 'leftImg8bit'}: no train/<city>/*_leftImg8bit.png or "
+                                         "val/... images")
+    raise DatasetError("; ".join(refused) + ": the images are not the size their camera files describe (the "
+                       "released 2048x1024); use the released images, or resize every image and scale the camera "
+                       "files")
 
 
-def _frame(path: Path, K: np.ndarray, keep_top: float, height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+def _frame(path: Path, K: np.ndarray, camera: Path, keep_top: float, height: int, width: int
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """The image at `path`, whose camera file `camera` gave K, cropped and resized, with its resized K."""
     image = read_rgb(path)
-    first, size = reference_size(str(path.parents[3]))  # <root>/leftImg8bit[_sequence]/<split>/<city>/<file>
+    reference, size = reference_size(str(path.parents[3]))  # <root>/leftImg8bit[_sequence]/<split>/<city>/<file>
     if image.shape[:2] != size:
-        raise DatasetError(f"{path}: image is {image.shape[1]}x{image.shape[0]}, expected {size[1]}x{size[0]} like "
-                           f"{first} (its camera file's intrinsics are for that size; resize every image and "
-                           "scale the camera files, or none)")
+        raise DatasetError(f"{path}: image is {image.shape[1]}x{image.shape[0]}, but its camera file {camera} is for "
+                           f"{size[1]}x{size[0]} images (the size of {reference}, whose camera file puts the "
+                           "principal point in its middle); use the released images, or resize every image and "
+                           "scale the camera files")
     return resize_frame(image[: _crop_rows(image.shape[0], keep_top)], K, height, width)
 
 
@@ -96,8 +130,10 @@ def load_labeled(ref: tuple, *, root: str, keep_top: float, with_depth: bool, he
     """(split, city, stem) -> one cropped, resized frame with labels and, with_depth, depth from disparity."""
     split, city, stem = ref
     base = Path(root)
-    K, baseline = read_camera(base / "camera" / split / city / f"{stem}_camera.json")
-    image, K_out = _frame(base / "leftImg8bit" / split / city / f"{stem}_leftImg8bit.png", K, keep_top, height, width)
+    camera = camera_file(base, split, city, stem)
+    K, baseline = read_camera(camera)
+    image, K_out = _frame(base / "leftImg8bit" / split / city / f"{stem}_leftImg8bit.png", K, camera, keep_top, height,
+                          width)
     label_path = base / "gtFine" / split / city / f"{stem}_gtFine_labelIds.png"
     ids = read_png(label_path, np.uint8)
     labels = resize_nearest(_LABELS[ids[: _crop_rows(ids.shape[0], keep_top)]], height, width)
@@ -113,10 +149,12 @@ def load_snippet(ref: tuple, *, root: str, keep_top: float, height: int, width: 
     """(split, city, stem of the labeled frame, frame numbers) -> cropped, resized frames of its clip."""
     split, city, stem, frames = ref
     base = Path(root)
-    K, _ = read_camera(base / "camera" / split / city / f"{stem}_camera.json")
+    camera = camera_file(base, split, city, stem)
+    K, _ = read_camera(camera)
     prefix = stem.rsplit("_", 1)[0]
     folder = base / "leftImg8bit_sequence" / split / city
-    images = [_frame(folder / f"{prefix}_{f:06d}_leftImg8bit.png", K, keep_top, height, width) for f in frames]
+    images = [_frame(folder / f"{prefix}_{f:06d}_leftImg8bit.png", K, camera, keep_top, height, width)
+              for f in frames]
     return Sample(images=np.stack([im for im, _ in images]), intrinsics=images[0][1], poses=None, depth=None,
                   labels=None)
 

@@ -86,7 +86,7 @@ class WorldSpec:
     camera: bool = False
 
     def __repr__(self) -> str:
-        # The repr is part of every prepared shard's key (bss.data.snippets._describe). Fields added after
+        # The repr is part of every prepared shard's key (bss.data.snippets.writers._describe). Fields added after
         # frame_skip appear only when set away from their default, so that folders prepared before they existed
         # keep their keys and bytes.
         fields = dataclasses.fields(self)
