@@ -29,7 +29,7 @@ from bss.params_yaml import read_yaml
 # Every stage runs stages/__init__.py (the CPU pins, bss.launcher), stages/cli.py (errors, timings) and reads the params.
 _BASE = ["stages/__init__.py", "bss/cpu_pins.py", "bss/launcher.py", "stages/cli.py", "bss/errors.py", "bss/not_run.py",
          "bss/report/timings.py", "bss/io.py", "bss/config.py", "bss/params_yaml.py"]
-_SNIPPETS = "bss/data/snippets.py"
+_SNIPPETS = "bss/data/snippets"
 _NETS = ["bss/train", "bss/nets", "bss/losses.py", "bss/fused_losses.py", "bss/csrc", "bss/loss_equations.py",
          "bss/geometry.py", _SNIPPETS, "bss/data/classes.py", "bss/report/figures.py"]
 _TRAIN = ["stages/training_cli.py", *_NETS]
