@@ -41,7 +41,7 @@ def test_prepare_writes_manifest_figure_and_is_byte_identical(tmp_path, tiny_par
     ({"datasets.k.splits": {"snippets": 0}}, r"datasets\.k\.splits\.snippets"),
     ({"datasets.k.splits": {"validation": 2}}, r"datasets\.k\.splits: unknown split 'validation'"),
     ({"datasets.k.options": {"fps": 3}}, r"datasets\.k\.options: unknown keys \['fps'\]"),
-    ({"datasets.sn.splits": {"odom_09": 2}}, r"datasets\.sn\.splits: unknown split 'odom_09'"),
+    ({"datasets.sn.splits": {"train": 2, "odom_09": 2}}, r"datasets\.sn\.splits: unknown split 'odom_09'"),
 ])
 def test_bad_params_give_one_clear_error(tmp_path, tiny_params, override, message):
     params = tiny_params(override)
