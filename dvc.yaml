@@ -133,25 +133,25 @@ stages:
     plots: [reports/live/selfsup_k/plots/metrics: {cache: false, x: step}, reports/figures/training/selfsup_k.png: {cache: false}]
   eval_sn2sn:
     cmd: python -m stages.evaluate --exp sn2sn --data data/prepared/sn --sup models/supervise_sn --boot models/bootstrap_sn2sn --self models/selfsup_sn --metrics reports/metrics/sn2sn.json --out reports/eval/sn2sn --figures reports/figures/sn2sn
-    deps: [stages/evaluate.py, stages/__init__.py, bss/cpu_pins.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/report/timings.py, bss/io.py, bss/config.py, bss/params_yaml.py, bss/evaluate, bss/report, bss/nets, bss/train, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, data/prepared/sn, models/supervise_sn, models/bootstrap_sn2sn, models/selfsup_sn]
+    deps: [stages/evaluate.py, stages/__init__.py, bss/cpu_pins.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/report/timings.py, bss/io.py, bss/config.py, bss/params_yaml.py, bss/evaluate, bss/report, bss/nets, bss/train, bss/geometry.py, bss/loss_equations.py, bss/data/snippets.py, bss/data/classes.py, data/prepared/sn, models/supervise_sn, models/bootstrap_sn2sn, models/selfsup_sn]
     params: [device, evaluate, experiments.sn2sn.supervised, experiments.sn2sn.test]
     metrics: [reports/metrics/sn2sn.json: {cache: false}]
     outs: [reports/eval/sn2sn: {cache: false}, reports/figures/sn2sn: {cache: false}]
   eval_sun2sn:
     cmd: python -m stages.evaluate --exp sun2sn --data data/prepared/sn --sup models/supervise_sun --boot models/bootstrap_sun2sn --metrics reports/metrics/sun2sn.json --out reports/eval/sun2sn --figures reports/figures/sun2sn
-    deps: [stages/evaluate.py, stages/__init__.py, bss/cpu_pins.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/report/timings.py, bss/io.py, bss/config.py, bss/params_yaml.py, bss/evaluate, bss/report, bss/nets, bss/train, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, data/prepared/sn, models/supervise_sun, models/bootstrap_sun2sn]
+    deps: [stages/evaluate.py, stages/__init__.py, bss/cpu_pins.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/report/timings.py, bss/io.py, bss/config.py, bss/params_yaml.py, bss/evaluate, bss/report, bss/nets, bss/train, bss/geometry.py, bss/loss_equations.py, bss/data/snippets.py, bss/data/classes.py, data/prepared/sn, models/supervise_sun, models/bootstrap_sun2sn]
     params: [device, evaluate, experiments.sun2sn.supervised, experiments.sun2sn.test]
     metrics: [reports/metrics/sun2sn.json: {cache: false}]
     outs: [reports/eval/sun2sn: {cache: false}, reports/figures/sun2sn: {cache: false}]
   eval_cs2cs:
     cmd: python -m stages.evaluate --exp cs2cs --data data/prepared/cs --sup models/supervise_cs --boot models/bootstrap_cs2cs --metrics reports/metrics/cs2cs.json --out reports/eval/cs2cs --figures reports/figures/cs2cs
-    deps: [stages/evaluate.py, stages/__init__.py, bss/cpu_pins.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/report/timings.py, bss/io.py, bss/config.py, bss/params_yaml.py, bss/evaluate, bss/report, bss/nets, bss/train, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, data/prepared/cs, models/supervise_cs, models/bootstrap_cs2cs]
+    deps: [stages/evaluate.py, stages/__init__.py, bss/cpu_pins.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/report/timings.py, bss/io.py, bss/config.py, bss/params_yaml.py, bss/evaluate, bss/report, bss/nets, bss/train, bss/geometry.py, bss/loss_equations.py, bss/data/snippets.py, bss/data/classes.py, data/prepared/cs, models/supervise_cs, models/bootstrap_cs2cs]
     params: [device, evaluate, experiments.cs2cs.supervised, experiments.cs2cs.test]
     metrics: [reports/metrics/cs2cs.json: {cache: false}]
     outs: [reports/eval/cs2cs: {cache: false}, reports/figures/cs2cs: {cache: false}]
   eval_cs2k:
     cmd: python -m stages.evaluate --exp cs2k --data data/prepared/k --sup models/supervise_cs --boot models/bootstrap_cs2k --self models/selfsup_k --metrics reports/metrics/cs2k.json --out reports/eval/cs2k --figures reports/figures/cs2k
-    deps: [stages/evaluate.py, stages/__init__.py, bss/cpu_pins.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/report/timings.py, bss/io.py, bss/config.py, bss/params_yaml.py, bss/evaluate, bss/report, bss/nets, bss/train, bss/geometry.py, bss/data/snippets.py, bss/data/classes.py, data/prepared/k, models/supervise_cs, models/bootstrap_cs2k, models/selfsup_k]
+    deps: [stages/evaluate.py, stages/__init__.py, bss/cpu_pins.py, stages/cli.py, bss/errors.py, bss/not_run.py, bss/report/timings.py, bss/io.py, bss/config.py, bss/params_yaml.py, bss/evaluate, bss/report, bss/nets, bss/train, bss/geometry.py, bss/loss_equations.py, bss/data/snippets.py, bss/data/classes.py, data/prepared/k, models/supervise_cs, models/bootstrap_cs2k, models/selfsup_k]
     params: [device, evaluate, experiments.cs2k.supervised, experiments.cs2k.test]
     metrics: [reports/metrics/cs2k.json: {cache: false}]
     outs: [reports/eval/cs2k: {cache: false}, reports/figures/cs2k: {cache: false}]

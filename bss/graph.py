@@ -45,7 +45,7 @@ CODE = {
     "bootstrap": ["stages/bootstrap.py", *_BASE, *_TRAIN],
     "selfsup": ["stages/selfsup.py", *_BASE, *_TRAIN],
     "evaluate": ["stages/evaluate.py", *_BASE, "bss/evaluate", "bss/report", "bss/nets", "bss/train",
-                 "bss/geometry.py", _SNIPPETS, "bss/data/classes.py"],
+                 "bss/geometry.py", "bss/loss_equations.py", _SNIPPETS, "bss/data/classes.py"],
     "tabulate": ["stages/tabulate.py", *_BASE, "bss/report", "bss/evaluate/__init__.py", _SNIPPETS,
                  "bss/data/classes.py"],
 }

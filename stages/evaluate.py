@@ -6,10 +6,10 @@ self-supervised-only model of one experiment on its test data (paper §IV, Table
       --out reports/eval/cs2k --figures reports/figures/cs2k [--params params.yaml]
 
 Writes the flat metrics JSON (for `dvc metrics diff`), <out>/info.json (data, widths, protocols, skipped
-classes, figures), <out>/confusion_{sup,boot}.csv, and <figures>/{qualitative,depth}.png; what is evaluated
-on which split: bss.evaluate.experiment.
-Params read: device, evaluate.{figure_samples,ate_snippet}, evaluate.outdoor_depth.{min,max} (tests on k, cs)
-or evaluate.indoor_depth.{min,max} (sn, sun), experiments.<exp>.{supervised,test}.
+classes, figures), <out>/confusion_{sup,boot}.csv, and <figures>/{qualitative,depth}.png (a labelled test split),
+<figures>/{heldout,trajectory}.png (a held-out split); what is evaluated on which split: bss.evaluate.experiment.
+Params read: device, evaluate.{figure_samples,ate_snippet}, evaluate.outdoor_depth.{min,max} (test data of the k or
+cs family) or evaluate.indoor_depth.{min,max} (sn, sun), experiments.<exp>.{supervised,test}.
 """
 from __future__ import annotations
 

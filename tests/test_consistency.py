@@ -162,10 +162,12 @@ def test_meter_quantiles_and_empty_results():
 def test_evaluator_scores_the_teacher_on_the_probe_split(tmp_path, tiny_data, tiny_params):
     """evaluate_consistency on a rendered probe split equals the diagnostic applied by hand to the same frames
     (sky at infinity), and adds nothing when the test data has no probe split."""
+    import dataclasses
+
     import numpy as np
 
     from bss.config import load_params
-    from bss.data.snippets import PreparedSplit, read_manifest
+    from bss.data.snippets import PreparedSplit
     from bss.evaluate.experiment import Setting, evaluate_consistency
     from bss.nets import build_model, load_model, save_model
 
@@ -173,9 +175,8 @@ def test_evaluator_scores_the_teacher_on_the_probe_split(tmp_path, tiny_data, ti
     torch.manual_seed(0)  # an untrained teacher: wrong often enough that every count has pixels
     save_model(tmp_path / "sup" / "seg.pt", build_model("adapnet", **cfg), "adapnet", cfg)
     data = tiny_data("k", splits={"test": 2, "probe": 2}, height=32, width=96, camera=True)
-    sizes = {k: v["count"] for k, v in read_manifest(data)["splits"].items()}
-    setting = Setting("cs2k", data, sizes, "cs", "k", load_params(tiny_params({"device": "cpu"})).evaluate,
-                      torch.device("cpu"), tmp_path / "out", tmp_path / "fig")
+    setting = Setting.of("cs2k", data, "cs", "k", load_params(tiny_params({"device": "cpu"})).evaluate,
+                         torch.device("cpu"), tmp_path / "out", tmp_path / "fig")
     with torch.inference_mode():
         section = evaluate_consistency(setting, {"sup": tmp_path / "sup", "boot": None})
         model, _ = load_model(tmp_path / "sup" / "seg.pt", arch="adapnet", map_location="cpu")
@@ -221,8 +222,7 @@ def test_evaluator_scores_the_teacher_on_the_probe_split(tmp_path, tiny_data, ti
         assert np.array_equal(a.poses, b.poses) and not np.array_equal(a.images, b.images)
     assert 0 <= section.metrics["consistency_clean_outvoted"] <= 100
     assert np.isfinite(section.metrics["consistency_clean_vote_miou_gain"])
-    setting = Setting("cs2k", data, {"test": 2}, "cs", "k", setting.cfg, setting.device, setting.out_dir,
-                      setting.fig_dir)
+    setting = dataclasses.replace(setting, sizes={"test": 2})
     empty = evaluate_consistency(setting, {"sup": tmp_path / "sup", "boot": None})
     assert empty.metrics == {} and empty.checkpoints == {}
 

@@ -148,7 +148,7 @@ def test_snippet_motion_evaluator_and_table(tmp_path, tiny_data, tiny_params):
     """evaluate_snippet_motion scores a pose net that outputs the true motion at zero error and the baselines
     at their hand-computed values on a rendered probe split; the diagnostic table shows each model's row."""
     from bss.config import load_params
-    from bss.data.snippets import PreparedSplit, read_manifest
+    from bss.data.snippets import PreparedSplit
     from bss.evaluate.experiment import (Setting, _predict_snippet_motion, _true_snippet_motion,
                                          evaluate_snippet_motion)
     from bss.evaluate.odometry import rotation_angle_deg, rotation_spread_deg
@@ -161,9 +161,8 @@ def test_snippet_motion_evaluator_and_table(tmp_path, tiny_data, tiny_params):
                         @ torch.from_numpy(split[i].poses[1]).double() for i in range(2) for j in (0, 2)])
     cfg = {"width": 0.125}
     save_model(tmp_path / "boot" / "pose.pt", build_model("posenet", **cfg), "posenet", cfg)
-    sizes = {k: v["count"] for k, v in read_manifest(data)["splits"].items()}
-    setting = Setting("cs2k", data, sizes, "cs", "k", load_params(tiny_params({"device": "cpu"})).evaluate,
-                      torch.device("cpu"), tmp_path / "out", tmp_path / "fig")
+    setting = Setting.of("cs2k", data, "cs", "k", load_params(tiny_params({"device": "cpu"})).evaluate,
+                         torch.device("cpu"), tmp_path / "out", tmp_path / "fig")
     with torch.inference_mode():
         section = evaluate_snippet_motion(setting, {"boot": tmp_path / "boot", "self": None})
     m = section.metrics

@@ -145,3 +145,22 @@ def test_meter_on_device_matches_cpu(device):
     on_device.update(pred.to(device), gt.to(device))
     assert on_device.cm.device.type == device.type
     assert torch.equal(cpu.cm, on_device.cm.cpu())
+
+
+def test_the_class_lists_of_datasets_of_other_names_map_by_class_name():
+    from bss.data.classes import CITYSCAPES_11
+
+    spec = eval_spec("cs", "mine", test_classes=("road", "car", "person"))  # a user's labels: "person" is not cs's
+    road, car, sky = (CITYSCAPES_11.index(c) for c in ("road", "car", "sky"))
+    assert spec.evaluated == (0, 1) and spec.gt_lut.tolist() == [0, 1, V]
+    assert (spec.pred_lut[road], spec.pred_lut[car], spec.pred_lut[sky]) == (0, 1, 3)  # sky: "other", wrong
+    assert "ground truth person -> void" in spec.note
+    meter = SegmentationMeter(spec)
+    meter.update(t([[road, sky, car, road]]), t([[0, 0, 1, 2]]))  # the last pixel (person) is void
+    result = meter.result()  # road: TP 1, FN 1 (the sky pixel, in "other"); car: TP 1; person: never counted
+    assert result.iou[:2].tolist() == [50.0, 100.0] and np.isnan(result.iou[2])
+    assert result.miou == pytest.approx(75.0) and meter.cm[0, -1] == 1
+    with pytest.raises(ValueError, match=r"unknown dataset 'mine': expected one of .*, or its class list"):
+        eval_spec("cs", "mine")
+    with pytest.raises(ValueError, match="they share no class name"):
+        eval_spec("cs", "mine", test_classes=("wall",))

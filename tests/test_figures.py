@@ -101,3 +101,28 @@ def test_contact_sheet_draws_the_dataset_palette_and_captions_missing_panels(tin
     drawn = test_row[2].get_images()[0].get_array()
     assert np.array_equal(drawn, figures.colorize(sample.labels[0], figures.palette("k")))
     assert {h.get_label() for h in closed[0].legends[0].legend_handles} <= set(CLASSES["k"])
+
+
+def test_palette_of_a_class_list_is_its_datasets_or_one_colour_per_class():
+    assert np.array_equal(figures.palette_of(CLASSES["k"]), figures.palette("cs"))
+    assert np.array_equal(figures.palette_of(list(CLASSES["sun"])), figures.palette("sun"))
+    own = figures.palette_of(["road", "car", "tree"])  # a user's own list: tab20's first three
+    assert own.tolist() == [[31, 119, 180], [174, 199, 232], [255, 127, 14]]
+    assert len({tuple(c) for c in figures.palette_of([str(i) for i in range(60)])}) == 60
+    assert figures.palette_of(None).shape == (0, 3)
+
+
+def test_heldout_grid_size_and_changed_pixels(tmp_path):
+    gen = np.random.default_rng(0)
+    images = [gen.integers(0, 255, (32, 64, 3), dtype=np.uint8) for _ in range(2)]
+    sups = [gen.integers(0, 3, (32, 64)) for _ in range(2)]
+    boots = [s.copy() for s in sups]
+    boots[0][:, :20] = (sups[0][:, :20] + 1) % 3  # stage 2 relabelled the left 20 columns of the first image
+    depths = [np.linspace(1, 20, 32 * 64).reshape(32, 64)] * 2
+    path, classes = tmp_path / "h.png", ("a", "b", "c")
+    figures.heldout_grid(images, sups, boots, depths, depths, classes, figures.palette_of(classes), path, "t")
+    assert _size(path) == _expected(2, 6, 0.5, figures.legend_height(3 + 1))
+    pixels = np.asarray(Image.open(path).convert("RGB")).reshape(-1, 3)
+    assert (pixels == figures.CHANGED).all(axis=1).sum() > 20 * 32  # the panel is drawn larger than 64 px wide
+    with pytest.raises(ValueError, match="equally long"):
+        figures.heldout_grid(images, sups[:1], boots, depths, depths, classes, figures.palette_of(classes), path, "t")

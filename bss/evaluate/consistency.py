@@ -42,6 +42,8 @@ import numpy as np
 import torch
 
 from bss.data.classes import VOID
+from bss.data.snippets import PreparedSplit, read_manifest
+from bss.evaluate.segmentation import SegmentationMeter, iou_from_confusion, pair_counts
 from bss.geometry import backproject, invert_pose, project, valid_mask
 
 # Motion histogram bin, in pixels: quantiles are read at bin centres, so they are exact to half of it.
@@ -209,3 +211,36 @@ class ConsistencyMeter:
                 "vote_neighbours_right": vote_neighbours, "vote_gain": vote_neighbours - vote_target,
                 "motion_px_median": self.motion_quantile(0.5), "motion_px_p90": self.motion_quantile(0.9),
                 "pixels": float(n["labelled"]), "snippets": float(self.snippets)}
+
+
+def probe_consistency(data_dir, split_name: str, teacher_net, spec, device) -> tuple[dict, dict, int]:
+    """The consistency meter's result, the middle frames' mean IoU of the teacher and of obeying every vote,
+    and the number of snippets, over the probe split `split_name` of `data_dir` (snippets with depth at image size,
+    labels and poses); spec: the teacher's class mapping (bss.evaluate.segmentation.eval_spec)."""
+    split = PreparedSplit(data_dir, split_name)
+    if not (split.fields["depth"] and split.fields["labels"] and split.fields["poses"] and split.depth_at_image_size):
+        raise ValueError(f"{data_dir}: split {split_name!r} needs depth at image size, labels and poses for "
+                         f"the consistency diagnostic; it has {split.fields}")
+    labels = SegmentationMeter(spec, device)  # only its class mappings: teacher and truth in test classes
+    # The synthetic worlds write depth 0 exactly where a ray hits nothing (the sky): a point at infinity.
+    sky_at_infinity = read_manifest(data_dir)["source"] == "synthetic"
+    height, width = split[0].images.shape[1:3]
+    meter = ConsistencyMeter(height, width)
+    classes = spec.num_classes  # the mapped labels are test classes, `classes` = other
+    vote_confusion = {"teacher": 0, "voted": 0}  # middle frames, each (VOID + 1, classes + 1) pixel counts
+    for i in range(len(split)):
+        sample = split[i]
+        images = torch.from_numpy(sample.images).permute(0, 3, 1, 2).float().to(device) / 255.0
+        teacher = labels.map_pred(teacher_net(images)[0].argmax(dim=1))  # (T, H, W), main output
+        gt = labels.map_gt(torch.from_numpy(sample.labels).to(device))
+        depth = torch.from_numpy(sample.depth).to(device)
+        if sky_at_infinity:
+            depth = torch.where(depth > 0, depth, torch.inf)
+        counts = snippet_consistency(depth, torch.from_numpy(sample.poses).to(device),
+                                     torch.from_numpy(sample.intrinsics).to(device), gt, teacher)
+        meter.update(counts)
+        for name, middle in (("teacher", teacher[1:-1]), ("voted", counts.voted)):
+            vote_confusion[name] = vote_confusion[name] + pair_counts(middle, gt[1:-1], classes, classes + 1)
+    vote_miou = {name: iou_from_confusion(cm[:classes], spec.class_names, spec.evaluated).miou
+                 for name, cm in vote_confusion.items()}
+    return meter.result(), vote_miou, len(split)

@@ -10,7 +10,8 @@ The metrics are averaged over images; Table III's "Scale" is the mean of the per
 Predictions: the network's inverse depth at scale 0 becomes depth = 1/disp, which is then resized
 bilinearly to the ground truth's size (SfMLearner resizes the depth map, not the disparity).
 
-Which protocol applies is decided by the TEST DATASET, whether it is the real one or its stand-in:
+Which protocol applies is decided by the TEST DATASET's paper dataset (bss.data.classes.family: a dataset of any
+name prepared from KITTI follows k, a user's video its `like`), whether it is the real one or its stand-in:
   k (KITTI, Eigen split): outdoor caps (params evaluate.outdoor_depth, 1e-3..80 m) + Garg crop; the crop is
      defined as fractions of the ground-truth size, so it applies to any gt size (375x1242, 370x1224, ...).
   cs (Cityscapes): outdoor caps, no crop (the hood is already cropped by preparation; Garg's crop is tied to
@@ -47,7 +48,8 @@ class DepthProtocol:
 
 
 def protocol_for(dataset: str, outdoor, indoor) -> DepthProtocol:
-    """The protocol of the test dataset (module docstring): k -> Eigen + Garg, cs -> outdoor, sn/sun -> indoor.
+    """The protocol of the test dataset's family (module docstring): k -> Eigen + Garg, cs -> outdoor, sn/sun ->
+    indoor.
 
     outdoor, indoor: (min, max) in metres, or objects with .min/.max (params' DepthCaps); only the caps of
     the chosen protocol are read, so a stage depends on just those params.

@@ -1,10 +1,13 @@
 """One experiment's evaluation (paper §IV, Tables I-IV): the supervised baseline, the bootstrapped model and
-(optionally) the self-supervised-only model on the test dataset's prepared splits.
+(optionally) the self-supervised-only model on the test dataset's prepared splits, whatever the datasets' names:
+the test classes are its manifest's, its conventions (depth protocol) its paper dataset's (bss.data.classes.family),
+the models' classes their checkpoints'.
 
-Segmentation on split "test" (sup vs boot); depth on "test_depth" when present, else "test" (sup, self,
-boot); ATE on "odom_09" / "odom_10" when present (boot and self pose nets); the semantic-consistency diagnostic
-on "probe" when present (the sup teacher, bss.evaluate.consistency), and there too the relative pose errors
-of the boot and self pose nets (bss.evaluate.odometry). Trivial baselines
+Segmentation on split "test" when labelled (sup vs boot); depth on "test_depth" when present, else "test", when it
+has depth (sup, self, boot); ATE on "odom_09" / "odom_10" when present (boot and self pose nets); the
+semantic-consistency diagnostic on "probe" when present (the sup teacher, bss.evaluate.consistency), and there too
+the relative pose errors of the boot and self pose nets (bss.evaluate.odometry); what can be measured without
+labels on "heldout" when present (bss.evaluate.unlabelled). Trivial baselines
 (bss.evaluate.baselines) go through the same code beside them, so that every learned number has a floor next
 to it: constant depth ("const"), zero motion ("zero") and constant velocity ("cv"). Each evaluator is one
 function that loads its checkpoints, scores them and draws its figure, returning a Section; evaluate_experiment
@@ -21,16 +24,16 @@ import torch
 from torch import nn
 
 from bss.config import EvalConfig
-from bss.data.classes import CLASSES
+from bss.data.classes import CLASSES, family
 from bss.data.snippets import PreparedSplit, read_manifest, snippet_frame_batches
 from bss.evaluate import class_slug
 from bss.evaluate import consistency
 from bss.evaluate import depth as depth_eval
-from bss.evaluate import odometry
+from bss.evaluate import odometry, unlabelled
 from bss.evaluate.baselines import ConstantDepth, ConstantVelocity, ZeroMotion
-from bss.evaluate.segmentation import SegmentationMeter, eval_spec, iou_from_confusion, pair_counts
+from bss.evaluate.segmentation import SegmentationMeter, eval_spec, write_confusion
 from bss.geometry import pose_vec2mat
-from bss.io import read_json, write_text_atomic
+from bss.io import read_json
 from bss.nets import load_model, reestimate_batchnorm, to_device
 from bss.report import figures
 
@@ -59,12 +62,25 @@ class Setting:
     exp: str
     data_dir: Path
     sizes: dict[str, int]  # split name -> item count (prepared manifest)
-    supervised: str  # dataset the models were trained on (their classes)
+    fields: dict[str, dict]  # split name -> its fields (manifest: poses, depth, labels)
+    supervised: str  # dataset the models were trained on
     test: str  # dataset evaluated
+    family: str  # the paper dataset whose conventions the test data follows (bss.data.classes.family)
+    test_classes: tuple[str, ...]  # the test data's classes (its manifest's; none for a video without labels)
     cfg: EvalConfig
     device: torch.device
     out_dir: Path  # confusion matrices
     fig_dir: Path
+
+    @classmethod
+    def of(cls, exp: str, data_dir, supervised: str, test: str, cfg: EvalConfig, device: torch.device, out_dir,
+           fig_dir) -> "Setting":
+        """The setting of the prepared folder `data_dir`, its splits, family and classes read from its manifest."""
+        manifest = read_manifest(data_dir)
+        splits = manifest["splits"]
+        return cls(exp, Path(data_dir), {name: int(split["count"]) for name, split in splits.items()},
+                   {name: split["fields"] for name, split in splits.items()}, supervised, test, family(manifest),
+                   tuple(manifest.get("classes") or ()), cfg, device, Path(out_dir), Path(fig_dir))
 
 
 @dataclass
@@ -102,25 +118,27 @@ def evaluate_experiment(exp: str, data_dir, folders: Mapping[str, Path | None], 
     if manifest["dataset"] != test:
         raise ValueError(f"{data_dir}: holds dataset {manifest['dataset']!r}, but experiment {exp} "
                          f"tests on {test!r} (params experiments.{exp}.test)")
-    if tuple(manifest["classes"]) != CLASSES[test]:
-        raise ValueError(f"{data_dir}: manifest classes {manifest['classes']} are not {test}'s "
-                         f"{list(CLASSES[test])} (bss.data.classes)")
-    sizes = {name: int(split["count"]) for name, split in manifest["splits"].items()}
-    if "test" not in sizes:
-        raise ValueError(f"{data_dir}: no 'test' split (found {sorted(sizes)})")
+    setting = Setting.of(exp, data_dir, supervised, test, cfg, device, out_dir, fig_dir)
+    known = CLASSES.get(setting.family)
+    if manifest["source"] != "video" and known is not None and setting.test_classes != known:
+        raise ValueError(f"{data_dir}: manifest classes {manifest['classes']} are not {setting.family}'s "
+                         f"{list(known)} (bss.data.classes)")
+    sizes = setting.sizes
+    if "test" not in sizes and unlabelled.HELDOUT not in sizes:
+        raise ValueError(f"{data_dir}: no 'test' split and no {unlabelled.HELDOUT!r} split (found {sorted(sizes)})")
     height, width = manifest["resolution"]
-    setting = Setting(exp, data_dir, sizes, supervised, test, cfg, device, Path(out_dir), Path(fig_dir))
-
-    metrics: dict[str, float] = {"n_test": sizes["test"]}
+    tested = {"n_test": sizes["test"]} if "test" in sizes else {}
+    metrics: dict[str, float] = dict(tested)
     info = {"exp": exp, "supervised": supervised, "test": test,
             "data": {"dataset": test, "source": manifest["source"], "camera": manifest.get("camera"),
-                     "height": height, "width": width,
-                     "n_test": sizes["test"], "splits": sizes, "path": str(data_dir)},
+                     "height": height, "width": width, **tested, "splits": sizes, "path": str(data_dir)},
             "device": str(device), "checkpoints": {}, "widths": {}, "figures": []}
+    sections = [("segmentation", evaluate_segmentation), ("depth", evaluate_depth), ("odometry", evaluate_odometry),
+                ("snippet_motion", evaluate_snippet_motion), ("consistency", evaluate_consistency)]
+    if unlabelled.HELDOUT in sizes:
+        sections.append(("unlabelled", evaluate_heldout))
     with torch.inference_mode():
-        for key, evaluate in (("segmentation", evaluate_segmentation), ("depth", evaluate_depth),
-                              ("odometry", evaluate_odometry), ("snippet_motion", evaluate_snippet_motion),
-                              ("consistency", evaluate_consistency)):
+        for key, evaluate in sections:
             section = evaluate(setting, folders)
             metrics.update(section.metrics)
             info[key] = section.info
@@ -133,32 +151,43 @@ def evaluate_experiment(exp: str, data_dir, folders: Mapping[str, Path | None], 
 
 
 def training_record(folder: Path) -> dict:
-    """What info.json keeps of a training stage's config.json: its stage, schedule, (stage 2) BatchNorm mode and
-    the camera of its data (synthetic worlds)."""
+    """What info.json keeps of a training stage's config.json: its stage, data folder, schedule, (stage 2)
+    BatchNorm mode and the camera of its data (synthetic worlds)."""
     config = read_json(folder / "config.json", "training config")
-    return {key: config[key] for key in ("stage", "schedule", "batchnorm", "camera") if key in config}
+    return {key: config[key] for key in ("stage", "data", "schedule", "batchnorm", "camera") if key in config}
+
+
+def model_classes(s: Setting, section: Section, metas: Mapping[str, dict]) -> tuple[str, ...]:
+    """The classes the segmentation nets predict: those the supervised checkpoint records (stage 1 writes them),
+    else the paper dataset's of that name; every net in `metas` must predict that many."""
+    recorded = metas["sup"]["extra"].get("classes")
+    classes = tuple(recorded) if recorded else CLASSES.get(s.supervised)
+    if classes is None:
+        raise ValueError(f"{section.checkpoints['sup_seg']}: records no classes, and {s.supervised!r} is no paper "
+                         f"dataset (params experiments.{s.exp}.supervised); rerun supervise_{s.supervised}")
+    for name, meta in metas.items():
+        if meta["cfg"]["num_classes"] != len(classes):
+            raise ValueError(f"{section.checkpoints[f'{name}_seg']}: predicts {meta['cfg']['num_classes']} classes, "
+                             f"expected {len(classes)} ({s.supervised}, params experiments.{s.exp}.supervised)")
+    return classes
 
 
 def evaluate_segmentation(s: Setting, folders: Mapping[str, Path | None]) -> Section:
-    """Tables I, II: class IoU of sup and boot on split "test"; confusion matrices; the qualitative grid."""
+    """Tables I, II: class IoU of sup and boot on split "test"; confusion matrices; the qualitative grid; nothing
+    when the test data has no labelled test split."""
     section = Section(info={})
+    if not s.fields.get("test", {}).get("labels"):
+        return section
     models, metas = section.load({"sup": folders["sup"], "boot": folders["boot"]}, "seg.pt", "adapnet", s.device)
     if "snippets" in s.sizes:  # the trivial baseline of an adapted student: the teacher with the video's statistics
         models[VIDEO_STATISTICS] = _with_video_statistics(s, Path(folders["sup"]) / "seg.pt")
-    expected = len(CLASSES[s.supervised])
-    for name, meta in metas.items():
-        if meta["cfg"]["num_classes"] != expected:
-            raise ValueError(f"{section.checkpoints[f'{name}_seg']}: predicts {meta['cfg']['num_classes']} "
-                             f"classes, expected {expected} ({s.supervised}, params experiments.{s.exp}.supervised)")
-    spec = eval_spec(s.supervised, s.test)
+    spec = eval_spec(s.supervised, s.test, model_classes(s, section, metas), s.test_classes)
     section.info = {"split": "test", "protocol": (
         "one confusion matrix over the test set; void ignored; IoU = TP/(TP+FP+FN) in %; mean over "
         "evaluated classes, skipping those absent from both ground truth and prediction"),
         "mapping": spec.note, "evaluated_classes": [spec.class_names[c] for c in spec.evaluated],
         "skipped_classes": {}}
     meters, rows = _predict_segmentation(s, models, spec, _figure_indices(s.sizes["test"], s.cfg.figure_samples))
-    if meters is None:
-        return section
     for name, meter in meters.items():
         result = meter.result()
         if not np.isnan(result.miou):
@@ -167,10 +196,10 @@ def evaluate_segmentation(s: Setting, folders: Mapping[str, Path | None]) -> Sec
             continue
         section.metrics.update({f"{name}_iou_{class_slug(c)}": v for c, v in result.per_class().items()})
         section.info["skipped_classes"][name] = result.skipped
-        _write_confusion(s.out_dir / f"confusion_{name}.csv", meter)
+        write_confusion(s.out_dir / f"confusion_{name}.csv", meter)
     path = s.fig_dir / "qualitative.png"
     figures.qualitative_grid(rows["images"], rows["gt"], rows["sup"], rows["boot"], spec.class_names,
-                             figures.palette(s.test), path,
+                             figures.palette_of(spec.class_names), path,
                              f"{s.exp}: segmentation on {s.test} test (evenly spaced images)")
     section.figures.append({"path": str(path), "caption": (
         "input | ground truth | supervised | bootstrapped | pixels the bootstrap fixed (green) and broke (red)")})
@@ -178,13 +207,16 @@ def evaluate_segmentation(s: Setting, folders: Mapping[str, Path | None]) -> Sec
 
 
 def evaluate_depth(s: Setting, folders: Mapping[str, Path | None]) -> Section:
-    """Table III: Eigen depth metrics of sup, self, boot and constant depth (median-scaled); the depth grid."""
+    """Table III: Eigen depth metrics of sup, self, boot and constant depth (median-scaled); the depth grid; nothing
+    when the test data has no test split with depth."""
     section = Section(info={})
+    split = "test_depth" if "test_depth" in s.sizes else "test"
+    if not s.fields.get(split, {}).get("depth"):
+        return section
     # The order sets the depth figure's columns.
     models, _ = section.load({"sup": folders["sup"], "self": folders.get("self"), "boot": folders["boot"]},
                              "depth.pt", "dispnet", s.device)
-    split = "test_depth" if "test_depth" in s.sizes else "test"
-    protocol = depth_eval.protocol_for(s.test, s.cfg.outdoor_depth, s.cfg.indoor_depth)
+    protocol = depth_eval.protocol_for(s.family, s.cfg.outdoor_depth, s.cfg.indoor_depth)
     section.info = {"split": split, "protocol": protocol.describe(),
                     "prediction": "depth = 1/disp (DispNet scale 0), resized bilinearly to the ground truth size",
                     "scale": "mean of the per-image median-scaling factors", "baselines": DEPTH_BASELINES}
@@ -192,8 +224,6 @@ def evaluate_depth(s: Setting, folders: Mapping[str, Path | None]) -> Section:
     scored = {**models, "const": ConstantDepth()}
     meters, rows = _predict_depth(s, split, scored, list(models), protocol,
                                   _figure_indices(s.sizes[split], s.cfg.figure_samples))
-    if meters is None:
-        return section
     first = next(iter(meters.values()))
     section.metrics["n_test_depth"] = first.count
     section.info["n_without_valid_gt"] = first.skipped
@@ -269,9 +299,9 @@ def evaluate_consistency(s: Setting, folders: Mapping[str, Path | None]) -> Sect
     section = Section(info={})
     if PROBE_SPLIT not in s.sizes:
         return section
-    models, _ = section.load({"sup": folders["sup"]}, "seg.pt", "adapnet", s.device)
-    spec = eval_spec(s.supervised, s.test)
-    result, vote_miou, n_probe = _probe_consistency(s, PROBE_SPLIT, models["sup"], spec)
+    models, metas = section.load({"sup": folders["sup"]}, "seg.pt", "adapnet", s.device)
+    spec = eval_spec(s.supervised, s.test, model_classes(s, section, metas), s.test_classes)
+    result, vote_miou, n_probe = consistency.probe_consistency(s.data_dir, PROBE_SPLIT, models["sup"], spec, s.device)
     names = {"disagree": "consistency_disagree", "target_right": "consistency_target_right",
              "neighbour_right": "consistency_neighbour_right", "gain": "consistency_gain",
              "warp_error": "consistency_warp_error", "outvoted": "consistency_outvoted",
@@ -285,7 +315,8 @@ def evaluate_consistency(s: Setting, folders: Mapping[str, Path | None]) -> Sect
                                 "consistency_vote_miou_gain": vote_miou["voted"] - vote_miou["teacher"]})
     section.metrics["n_probe"] = n_probe
     if CLEAN_PROBE_SPLIT in s.sizes:  # the same snippets through a perfect camera: what the camera does to L_sc
-        clean, clean_miou, _ = _probe_consistency(s, CLEAN_PROBE_SPLIT, models["sup"], spec)
+        clean, clean_miou, _ = consistency.probe_consistency(s.data_dir, CLEAN_PROBE_SPLIT, models["sup"], spec,
+                                                              s.device)
         if not np.isnan(clean_miou["teacher"]):
             section.metrics.update({"consistency_clean_outvoted": clean["outvoted"],
                                     "consistency_clean_vote_miou_teacher": clean_miou["teacher"],
@@ -328,36 +359,19 @@ def evaluate_consistency(s: Setting, folders: Mapping[str, Path | None]) -> Sect
     return section
 
 
-def _probe_consistency(s: Setting, split_name: str, teacher_net, spec) -> tuple[dict, dict, int]:
-    """The consistency meter's result, the middle frames' mean IoU of the teacher and of obeying every vote,
-    and the number of snippets, over the probe split `split_name`."""
-    split = PreparedSplit(s.data_dir, split_name)
-    if not (split.fields["depth"] and split.fields["labels"] and split.fields["poses"] and split.depth_at_image_size):
-        raise ValueError(f"{s.data_dir}: split {split_name!r} needs depth at image size, labels and poses for "
-                         f"the consistency diagnostic; it has {split.fields}")
-    labels = SegmentationMeter(spec, s.device)  # only its class mappings: teacher and truth in test classes
-    # The synthetic worlds write depth 0 exactly where a ray hits nothing (the sky): a point at infinity.
-    sky_at_infinity = read_manifest(s.data_dir)["source"] == "synthetic"
-    height, width = split[0].images.shape[1:3]
-    meter = consistency.ConsistencyMeter(height, width)
-    classes = spec.num_classes  # the mapped labels are test classes, `classes` = other
-    vote_confusion = {"teacher": 0, "voted": 0}  # middle frames, each (VOID + 1, classes + 1) pixel counts
-    for i in range(len(split)):
-        sample = split[i]
-        images = torch.from_numpy(sample.images).permute(0, 3, 1, 2).float().to(s.device) / 255.0
-        teacher = labels.map_pred(teacher_net(images)[0].argmax(dim=1))  # (T, H, W), main output
-        gt = labels.map_gt(torch.from_numpy(sample.labels).to(s.device))
-        depth = torch.from_numpy(sample.depth).to(s.device)
-        if sky_at_infinity:
-            depth = torch.where(depth > 0, depth, torch.inf)
-        counts = consistency.snippet_consistency(depth, torch.from_numpy(sample.poses).to(s.device),
-                                                 torch.from_numpy(sample.intrinsics).to(s.device), gt, teacher)
-        meter.update(counts)
-        for name, middle in (("teacher", teacher[1:-1]), ("voted", counts.voted)):
-            vote_confusion[name] = vote_confusion[name] + pair_counts(middle, gt[1:-1], classes, classes + 1)
-    vote_miou = {name: iou_from_confusion(cm[:classes], spec.class_names, spec.evaluated).miou
-                 for name, cm in vote_confusion.items()}
-    return meter.result(), vote_miou, len(split)
+def evaluate_heldout(s: Setting, folders: Mapping[str, Path | None]) -> Section:
+    """Without labels: reprojection errors, the pixels stage 2 relabelled, the pose net's path and the qualitative
+    grid on the "heldout" snippets (bss.evaluate.unlabelled)."""
+    section = Section(info={})
+    depth, depth_metas = section.load({"sup": folders["sup"], "boot": folders["boot"], "self": folders.get("self")},
+                                      "depth.pt", "dispnet", s.device)
+    pose, _ = section.load({"boot": folders["boot"], "self": folders.get("self")}, "pose.pt", "posenet", s.device)
+    seg, seg_metas = section.load({"sup": folders["sup"], "boot": folders["boot"]}, "seg.pt", "adapnet", s.device)
+    section.metrics, section.info, section.figures = unlabelled.evaluate_heldout(
+        s.data_dir, depth, depth_metas, pose, seg, model_classes(s, section, seg_metas), s.device,
+        _figure_indices(s.sizes[unlabelled.HELDOUT], s.cfg.figure_samples), s.fig_dir, s.exp)
+    return section
+
 
 def _batches(split: PreparedSplit):
     """(indices, samples, images (B, 3, H, W) float [0, 1]) over the whole split in order."""
@@ -383,10 +397,8 @@ def _with_video_statistics(s: Setting, path: Path) -> nn.Module:
 
 
 def _predict_segmentation(s: Setting, models: dict[str, nn.Module], spec, fig_indices: set[int]):
-    """(meters, figure rows) of each model over split "test"; (None, None) when it has no labels."""
+    """(meters, figure rows) of each model over the labelled split "test"."""
     split = PreparedSplit(s.data_dir, "test")
-    if not split.fields["labels"]:
-        return None, None
     meters = {name: SegmentationMeter(spec, s.device) for name in models}
     rows = {"images": [], "gt": [], **{name: [] for name in models}}
     for chunk, samples, images in _batches(split):
@@ -406,10 +418,8 @@ def _predict_segmentation(s: Setting, models: dict[str, nn.Module], spec, fig_in
 
 def _predict_depth(s: Setting, split_name: str, models: dict[str, nn.Module], drawn: list[str], protocol,
                    fig_indices: set[int]):
-    """(meters of each model, figure rows of the ``drawn`` ones) over one split; (None, None) when it has no depth."""
+    """(meters of each model, figure rows of the ``drawn`` ones) over one split with depth."""
     split = PreparedSplit(s.data_dir, split_name)
-    if not split.fields["depth"]:
-        return None, None
     meters = {name: depth_eval.DepthMeter(protocol) for name in models}
     rows = {"images": [], "gt": [], **{name: [] for name in drawn}}
     for chunk, samples, images in _batches(split):
@@ -465,12 +475,3 @@ def _predict_ate(s: Setting, split_name: str, models: dict[str, nn.Module]) -> d
     windows = odometry.predict_windows(models, load_frame, len(split), s.device, BATCH)
     gt = np.stack(poses)
     return {name: odometry.sequence_ate(w, gt, s.cfg.ate_snippet) for name, w in windows.items()}
-
-
-def _write_confusion(path: Path, meter: SegmentationMeter) -> None:
-    """CSV: one row per ground-truth class, one column per predicted class plus "other"."""
-    names = list(meter.spec.class_names) + ["other"]
-    lines = ["gt\\pred," + ",".join(names)]
-    lines += [f"{meter.spec.class_names[r]}," + ",".join(str(int(v)) for v in row)
-              for r, row in enumerate(meter.cm.cpu().numpy())]
-    write_text_atomic(path, "\n".join(lines) + "\n")

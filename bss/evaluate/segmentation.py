@@ -5,7 +5,7 @@ taken over the evaluated classes that occur in the ground truth or the predictio
 is SKIPPED (as the Cityscapes and ScanNet scripts do, not counted as 0 as AdapNet++ does) and reported.
 
 Cross-dataset evaluation (sun2sn, paper §IV-B): the SUN RGB-D network predicts 37 classes. Its predictions
-are mapped into ScanNet's 20 classes through ``classes.SUN_TO_SCANNET``; a prediction of a SUN-only class
+are mapped into ScanNet's 20 classes by class name (``classes.SUN_TO_SCANNET``); a prediction of a SUN-only class
 (e.g. "ceiling") lands in an extra "other" column, so it counts as a false negative of the ground-truth
 class (it is wrong, not void). Ground-truth "otherfurniture", which SUN RGB-D lacks, becomes void, so the
 19 shared classes are the ones evaluated.
@@ -14,11 +14,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 import torch
 
-from bss.data.classes import CLASSES, SUN_TO_SCANNET, VOID
+from bss.data.classes import CLASSES, SCANNET_20, SUNRGBD_37, VOID
+from bss.io import write_text_atomic
 
 
 @dataclass(frozen=True)
@@ -42,31 +45,50 @@ class SegEvalSpec:
         return len(self.class_names)
 
 
-def eval_spec(model_dataset: str, test_dataset: str) -> SegEvalSpec:
-    """The class mapping for a model trained on ``model_dataset`` tested on ``test_dataset``."""
-    for name in (model_dataset, test_dataset):
-        if name not in CLASSES:
-            raise ValueError(f"unknown dataset {name!r}: expected one of {sorted(CLASSES)}")
-    model_classes, test_classes = CLASSES[model_dataset], CLASSES[test_dataset]
+def eval_spec(model_dataset: str, test_dataset: str, model_classes: Sequence[str] | None = None,
+              test_classes: Sequence[str] | None = None) -> SegEvalSpec:
+    """The class mapping for a model trained on ``model_dataset`` tested on ``test_dataset``.
+
+    model_classes, test_classes: the class lists (a checkpoint's, a prepared manifest's); by default those of the
+    paper datasets of those names (bss.data.classes.CLASSES), so a dataset of another name must give its list.
+    Lists that differ are mapped by class name: the shared classes are evaluated, a prediction of a class the test
+    lacks counts as wrong ("other"), ground truth of a class the model lacks is void (sun2sn, module docstring).
+    """
+    model_classes = _classes(model_dataset, model_classes)
+    test_classes = _classes(test_dataset, test_classes)
     num = len(test_classes)
     if model_classes == test_classes:
         identity = np.arange(num, dtype=np.int64)
         return SegEvalSpec(test_classes, identity, identity.copy(), tuple(range(num)),
                            note=f"{model_dataset} and {test_dataset} share one class list; all {num} evaluated")
-    if (model_dataset, test_dataset) == ("sun", "sn"):
-        pred_lut = np.full(len(model_classes), num, dtype=np.int64)  # SUN-only classes -> "other" (wrong)
-        for sun_index, sn_index in SUN_TO_SCANNET.items():
-            pred_lut[sun_index] = sn_index
-        shared = tuple(sorted(SUN_TO_SCANNET.values()))
-        gt_lut = np.full(num, VOID, dtype=np.int64)
-        gt_lut[list(shared)] = shared
-        dropped = [test_classes[i] for i in range(num) if i not in shared]
-        return SegEvalSpec(test_classes, pred_lut, gt_lut, shared,
-                           note=(f"sun2sn: 37 SUN RGB-D predictions mapped to the {len(shared)} shared ScanNet "
-                                 f"classes; SUN-only predictions count as wrong (not void); ground truth "
-                                 f"{', '.join(dropped)} -> void (paper §IV-B)"))
-    raise ValueError(f"no class mapping from {model_dataset!r} ({len(model_classes)} classes) to "
-                     f"{test_dataset!r} ({len(test_classes)} classes)")
+    pred_lut = np.full(len(model_classes), num, dtype=np.int64)  # classes the test lacks -> "other" (wrong)
+    for index, name in enumerate(model_classes):
+        if name in test_classes:
+            pred_lut[index] = test_classes.index(name)
+    shared = tuple(sorted(int(i) for i in pred_lut if i < num))
+    if not shared:
+        raise ValueError(f"no class mapping from {model_dataset!r} ({len(model_classes)} classes) to "
+                         f"{test_dataset!r} ({len(test_classes)} classes): they share no class name")
+    gt_lut = np.full(num, VOID, dtype=np.int64)
+    gt_lut[list(shared)] = shared
+    dropped = ", ".join(test_classes[i] for i in range(num) if i not in shared)
+    if (model_classes, test_classes) == (SUNRGBD_37, SCANNET_20):
+        note = (f"{model_dataset}2{test_dataset}: 37 SUN RGB-D predictions mapped to the {len(shared)} shared "
+                f"ScanNet classes; SUN-only predictions count as wrong (not void); ground truth {dropped} -> void "
+                f"(paper §IV-B)")
+    else:
+        note = (f"{model_dataset} -> {test_dataset}: {len(model_classes)} predicted classes mapped by name to the "
+                f"{len(shared)} shared test classes; predictions of other classes count as wrong (not void); "
+                f"ground truth {dropped or 'of no other class'} -> void")
+    return SegEvalSpec(test_classes, pred_lut, gt_lut, shared, note=note)
+
+
+def _classes(dataset: str, classes: Sequence[str] | None) -> tuple[str, ...]:
+    if classes is not None:
+        return tuple(classes)
+    if dataset not in CLASSES:
+        raise ValueError(f"unknown dataset {dataset!r}: expected one of {sorted(CLASSES)}, or its class list")
+    return CLASSES[dataset]
 
 
 def pair_counts(pred: torch.Tensor, gt: torch.Tensor, num_classes: int, num_pred: int) -> torch.Tensor:
@@ -205,3 +227,12 @@ class SegmentationMeter:
 
     def result(self) -> SegmentationResult:
         return iou_from_confusion(self.cm, self.spec.class_names, self.spec.evaluated)
+
+
+def write_confusion(path: Path, meter: SegmentationMeter) -> None:
+    """CSV: one row per ground-truth class, one column per predicted class plus "other"."""
+    names = list(meter.spec.class_names) + ["other"]
+    lines = ["gt\\pred," + ",".join(names)]
+    lines += [f"{meter.spec.class_names[r]}," + ",".join(str(int(v)) for v in row)
+              for r, row in enumerate(meter.cm.cpu().numpy())]
+    write_text_atomic(path, "\n".join(lines) + "\n")

@@ -35,6 +35,7 @@ _SN_COLOURS = ((174, 199, 232), (152, 223, 138), (31, 119, 180), (255, 187, 120)
                (158, 218, 229), (44, 160, 44), (112, 128, 144), (227, 119, 194), (82, 84, 163))
 OTHER_COLOUR = (128, 128, 128)  # a prediction outside the evaluated classes (sun2sn's SUN-only classes)
 FIXED, BROKE = (0, 200, 0), (230, 0, 0)
+CHANGED = (255, 170, 0)  # a pixel whose class stage 2 changed (no ground truth to say fixed or broken)
 
 
 def palette(dataset: str) -> np.ndarray:
@@ -48,6 +49,18 @@ def palette(dataset: str) -> np.ndarray:
             plt.get_cmap("tab20c")(np.linspace(0, 1, 17))[:, :3].tolist()
         return (np.array(cmap) * 255).astype(np.uint8)
     raise ValueError(f"no palette for dataset {dataset!r}: expected one of {sorted(CLASSES)}")
+
+
+def palette_of(classes) -> np.ndarray:
+    """(C, 3) uint8 colours of a class list: its paper dataset's palette when it is one of bss.data.classes' lists
+    (a dataset of any name prepared from Cityscapes, say), else one colour per class from matplotlib's tab20,
+    tab20b and tab20c in turn (a user's own classes); (0, 3) for no classes."""
+    classes = tuple(classes or ())
+    for dataset, names in CLASSES.items():
+        if classes == names:
+            return palette(dataset)
+    colours = np.concatenate([plt.get_cmap(name).colors for name in ("tab20", "tab20b", "tab20c")])
+    return (np.resize(colours, (len(classes), 3)) * 255).astype(np.uint8)
 
 
 def colorize(labels: np.ndarray, colours: np.ndarray) -> np.ndarray:
@@ -178,6 +191,59 @@ def depth_grid(images, gt_depths, predictions: dict[str, list], png_path, title:
     _save(fig, png_path)
 
 
+def heldout_grid(images, sups, boots, sup_depths, boot_depths, class_names, colours, png_path, title: str) -> None:
+    """Without labels: input | supervised | bootstrapped | changed pixels (orange on the dimmed input) | supervised
+    and bootstrapped inverse depth, one row per image.
+
+    images: list of (H, W, 3) uint8; sups, boots: lists of (H, W) labels in the model's classes (class_names,
+    colours); sup_depths, boot_depths: lists of (H, W) depth, drawn as _show_inverse_depth draws it.
+    """
+    columns = (images, sups, boots, sup_depths, boot_depths)
+    if not images or any(len(c) != len(images) for c in columns):
+        raise ValueError("images, sups, boots and both depth lists must be equally long, non-empty lists")
+    aspect = images[0].shape[0] / images[0].shape[1]
+    fig, axes = _grid(len(images), 6, aspect, legend_height(len(class_names) + 1))
+    headers = ("input", "supervised", "bootstrapped", "class changed by stage 2", "supervised depth (inverse)",
+               "bootstrapped depth (inverse)")
+    for r, (img, sup, boot) in enumerate(zip(images, sups, boots)):
+        changed = (0.35 * img.mean(axis=2, keepdims=True)).repeat(3, axis=2).astype(np.uint8)
+        changed[sup != boot] = CHANGED
+        for c, panel in enumerate((img, colorize(sup, colours), colorize(boot, colours), changed)):
+            axes[r, c].imshow(panel, interpolation="nearest")
+        _show_inverse_depth(axes[r, 4], sup_depths[r])
+        _show_inverse_depth(axes[r, 5], boot_depths[r])
+        if r == 0:
+            for c, header in enumerate(headers):
+                axes[r, c].set_title(header, fontsize=8)
+    handles = [Patch(color=np.array(colours[i]) / 255, label=name) for i, name in enumerate(class_names)]
+    handles.append(Patch(color=np.array(CHANGED) / 255, label="class changed by stage 2"))
+    fig.legend(handles=handles, loc="lower center", ncol=LEGEND_COLS, fontsize=6, frameon=False)
+    fig.suptitle(title, fontsize=10)
+    _save(fig, png_path)
+
+
+TRAJECTORY_IN = 5.0  # the trajectory plot's width and height, inches
+
+
+def trajectory_plot(paths: list[np.ndarray], labels: list[str], png_path, title: str) -> None:
+    """Camera paths seen from above: x (right) against z (forward) of each (N, 3) path, one line per path, its
+    start marked; equal axis scales, so that a turn looks as sharp as it was."""
+    if not paths or len(labels) != len(paths):
+        raise ValueError("paths and labels must be equally long, non-empty lists")
+    fig, ax = plt.subplots(figsize=(TRAJECTORY_IN, TRAJECTORY_IN))
+    fig.subplots_adjust(left=0.15, right=0.97, bottom=0.12, top=0.9)
+    for path, label in zip(paths, labels):
+        line, = ax.plot(path[:, 0], path[:, 2], lw=1.2, label=label)
+        ax.plot(path[:1, 0], path[:1, 2], "o", color=line.get_color(), ms=4)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x (right)", fontsize=8)
+    ax.set_ylabel("z (forward)", fontsize=8)
+    ax.tick_params(labelsize=7)
+    ax.legend(fontsize=7, frameon=False)
+    fig.suptitle(title, fontsize=9)
+    _save(fig, png_path)
+
+
 def read_dvclive_tsv(path: str | Path) -> tuple[np.ndarray, np.ndarray, str]:
     """(steps, values, metric name) from one dvclive plots/metrics/*.tsv (columns step, <name>; older dvclive
     versions add a timestamp column)."""
@@ -229,7 +295,7 @@ def contact_sheet(data_dir: str | Path, png_path: str | Path, per_split: int = S
     """A prepared folder at a glance: RGB | inverse depth | labels of evenly spaced items of each split (every
     frame of one item of a snippet split); a panel the split has no data for is black with a caption."""
     manifest = read_manifest(data_dir)
-    classes, colours = manifest["classes"], palette(manifest["dataset"])
+    classes, colours = manifest["classes"], palette_of(manifest["classes"])
     rows, seen = [], set()
     for split, info in manifest["splits"].items():
         data = PreparedSplit(data_dir, split)
