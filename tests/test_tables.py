@@ -316,3 +316,39 @@ def test_adaptation_table_sets_the_bootstrapped_gain_beside_the_videos_statistic
     assert (row["AdaBN - Sup."], row["Boot. - Sup."], row["Boot. - AdaBN"]) == (1.25, 1.5, 0.25)
     assert "reestimate" in table.markdown and "+0.25" in table.markdown and "+1.25" in table.markdown
     assert tables.adaptation_table({"sn2sn": reports["sn2sn"]}) is None
+
+
+def test_another_experiment_gets_a_row_in_experiments_md_and_tables_1_to_4_stay_as_they_were(tmp_path):
+    _write(tmp_path)
+    _run(tmp_path)
+    paper_only = {p.name: p.read_bytes() for p in (tmp_path / "tables").iterdir()}
+    assert "experiments.md" not in paper_only
+    (tmp_path / "metrics" / "cs2mine.json").write_text(json.dumps(
+        {"sup_reproj": 0.123456, "boot_reproj": 0.1, "self_reproj": 0.2, "zero_reproj": 0.15, "changed_share": 3.456,
+         "n_heldout": 40}))
+    (tmp_path / "eval" / "cs2mine").mkdir()
+    (tmp_path / "eval" / "cs2mine" / "info.json").write_text(json.dumps(
+        {"exp": "cs2mine", "supervised": "cs", "test": "mine",
+         "data": {"dataset": "mine", "source": "video", "height": 64, "width": 128, "splits": {"heldout": 40}},
+         "training": {"boot": {"stage": "bootstrap_cs2mine", "data": "data/prepared/mine"}}}))
+    (tmp_path / "metrics" / "k2far.json").write_text(json.dumps({"not_run": "datasets.far.source is none"}))
+    _run(tmp_path)
+    tables_dir = tmp_path / "tables"
+    for name, data in paper_only.items():
+        assert (tables_dir / name).read_bytes() == data, name
+    frame = pd.read_csv(tables_dir / "experiments.csv")
+    assert frame["Experiment"].tolist() == ["cs2mine", "k2far"]
+    row = frame.iloc[0]
+    assert (row["Supervised"], row["Video"], row["Test"]) == ("cs", "mine", "mine")
+    measured = (row["Reproj. sup."], row["Reproj. boot."], row["Reproj. zero"], row["Changed %"])
+    assert measured == (0.1235, 0.1, 0.15, 3.46)
+    assert pd.isna(row["mIoU sup."]) and pd.isna(row["AbsRel boot."])  # no labels, no depth
+    md = (tables_dir / "experiments.md").read_text()
+    assert "| cs2mine" in md and "0.1235" in md and "3.46" in md and tables.MISSING in md
+    assert md.count(tables.NOT_RUN) >= 11 and "k2far: not run (datasets.far.source is none)" in md
+    assert "cs2mine: the video mine, 128x64 (WxH), no test split, 40 held-out snippets" in md
+    assert "Experiments beyond the paper's" in (tmp_path / "README.md").read_text()
+    for name in ("cs2mine", "k2far"):  # back to the paper's four: the table goes with them
+        (tmp_path / "metrics" / f"{name}.json").unlink()
+    _run(tmp_path)
+    assert {p.name: p.read_bytes() for p in tables_dir.iterdir()} == paper_only

@@ -72,8 +72,8 @@ def describe_data(exp: str, info: dict) -> str:
     if not data:
         return f"{exp}: no info.json (data unknown)"
     name = DATASET_NAMES.get(data.get("dataset"), data.get("dataset"))
-    kind = f"synthetic stand-in for {name}" if data.get("source") == "synthetic" else \
-        f"real {name} ({data.get('source')})"
+    kind = {"synthetic": f"synthetic stand-in for {name}", "video": f"the video {name}"}.get(
+        data.get("source"), f"real {name} ({data.get('source')})")
     if data.get("camera"):
         kind += f" through {_camera_phrase(data['camera'])}"
     widths = ", ".join(f"{arch} {w:g}" for arch, w in sorted(info.get("widths", {}).items()))
@@ -82,8 +82,10 @@ def describe_data(exp: str, info: dict) -> str:
               f"BatchNorm {boot['batchnorm']}" if "batchnorm" in boot else "")
     sup_camera = info.get("training", {}).get("sup", {}).get("camera")
     stage1 = f"; stage 1's frames through {_camera_phrase(sup_camera)}" if sup_camera else ""
+    tested = f"{data['n_test']} test images" if "n_test" in data else \
+        f"no test split, {data.get('splits', {}).get('heldout', '?')} held-out snippets"  # bss.evaluate.unlabelled
     return (f"{exp}: {kind}, {data.get('width')}x{data.get('height')} (WxH), "
-            f"{data.get('n_test', '?')} test images; model widths: {widths or 'unknown'}{stage2}{stage1}")
+            f"{tested}; model widths: {widths or 'unknown'}{stage2}{stage1}")
 
 
 def _camera_phrase(camera: str) -> str:
