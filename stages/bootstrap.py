@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from bss.io import read_json
 from bss.train.bootstrap import run_bootstrap
 from stages.training_cli import run_training_stage
 
@@ -23,11 +22,9 @@ ARGS = (("--exp", str, "experiment name (params experiments.<exp>)"),
 
 
 def train(args, params) -> None:
-    # The student keeps the supervised net's classes (sun2sn: all 37 SUN RGB-D classes), as its stage recorded them.
-    num_classes = len(read_json(args.init / "config.json", "supervised stage config")["classes"])
     run_bootstrap(exp=args.exp, data_dir=args.data, init_dir=args.init, teacher_dir=args.teacher,
                   out_dir=args.out, live_dir=args.live, schedule=params.resolved_bootstrap(args.exp), models=params.models,
-                  weights=params.resolved_weights(args.exp), num_classes=num_classes, seed=params.seed,
+                  weights=params.resolved_weights(args.exp), seed=params.seed,
                   device=params.device, precision=params.precision)
 
 

@@ -35,6 +35,7 @@ from bss.data.classes import family
 from bss.data.snippets import (MANIFEST, STATISTICS_SNIPPETS, FrameMaps, PreparedSplit, SnippetDataset, read_manifest,
                                snippet_frame_batches)
 from bss.fused_losses import pixel_loss_path
+from bss.io import read_json
 from bss.losses import SnippetTerms, snippet_loss, view_synthesis_terms
 from bss.nets import build_model, load_model, reestimate_batchnorm, save_model, to_device
 from bss.train.supervised import FOCAL_KEY
@@ -330,7 +331,7 @@ def _common_config(stage: str, exp: str, data_dir: Path, schedule: ScheduleConfi
 
 def run_bootstrap(*, exp: str, data_dir: str | Path, init_dir: str | Path, teacher_dir: str | Path,
                   out_dir: str | Path, live_dir: str | Path | None, schedule: BootstrapConfig,
-                  models: ModelsConfig, weights: LossWeights, num_classes: int, seed: int, device: str = "auto",
+                  models: ModelsConfig, weights: LossWeights, seed: int, device: str = "auto",
                   precision: str = "auto", progress: bool = True) -> TrainResult:
     """Stage bootstrap_<exp>: student from `init_dir`, teacher from `teacher_dir`, fresh pose net, trained on
     the "snippets" split of `data_dir` with all seven losses weighted by `weights` (paper §III-C/D).
@@ -343,6 +344,8 @@ def run_bootstrap(*, exp: str, data_dir: str | Path, init_dir: str | Path, teach
     """
     data_dir, init_dir, teacher_dir, out_dir = map(Path, (data_dir, init_dir, teacher_dir, out_dir))
     check_teacher_source(teacher_dir, init_dir)
+    # The student keeps the supervised net's classes (sun2sn: all 37 SUN RGB-D classes), as stage 1 recorded them.
+    num_classes = len(read_json(init_dir / "config.json", "supervised stage config")["classes"])
     depth_cfg = {"width": models.dispnet.width}
     seg_cfg = {"num_classes": num_classes, "width": models.adapnet.width, "dropout": models.adapnet.dropout,
                "variant": models.adapnet.variant}
