@@ -14,7 +14,7 @@ from bench.common import run_in_subprocess
 # (module, argument of its run()); each runs in a fresh process.
 BENCHMARKS = (("matmul", None), ("train_steps", "supervised"), ("train_steps", "bootstrap"),
               ("train_steps", "selfsup"), ("networks", None), ("view_synthesis", None), ("render", None),
-              ("evaluation", None), ("loaded", None))
+              ("evaluation", None), ("loaded", None), ("video_prepare", None))
 OUT = Path("reports/bench.json")
 BOOTSTRAP_NETWORKS = ("dispnet_train", "dispnet_teacher", "adapnet_train", "adapnet_teacher", "posenet_train")
 
@@ -70,6 +70,10 @@ def summary(r: dict) -> str:
                  f"{vs['torch_path_seconds'] * 1e3:.1f} ms, reference {vs['reference_seconds'] * 1e3:.1f} ms per "
                  f"snippet batch ({vs['speedup']:.2f}x and {vs['torch_path_speedup']:.2f}x the reference)")
     lines.append(f"renderer: {r['render']['fps']:.1f} frames/s at 416x128 (slowest world; CPU-time rate {r['render']['cpu_fps']:.1f})")
+    vp = r["video_prepare"]
+    lines.append(f"prepare of a {vp['source_size'][1]}x{vp['source_size'][0]} video at {vp['size'][1]}x{vp['size'][0]}: "
+                 f"{vp['fps']:.1f} decoded frames/s (scan {vp['scan_fps']:.1f}, writing {vp['write_fps']:.1f}; "
+                 f"decoding alone {vp['decode_fps']:.1f})")
     ev = r["evaluation"]
     lines.append(f"evaluation: class IoU {ev['iou_ms_per_image']:.1f} ms per {ev['iou_resolution']} image on one "
                  f"thread vs cityscapesscripts' numpy path {ev['cityscapes_ms_per_image']:.1f} ms "

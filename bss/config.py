@@ -31,7 +31,7 @@ from bss.errors import ConfigError
 from bss.params_yaml import read_yaml
 
 DATASETS = ("cs", "k", "sn", "sun")
-SOURCES = ("synthetic", "kitti_raw", "cityscapes", "scannet", "sunrgbd")
+SOURCES = ("synthetic", "kitti_raw", "cityscapes", "scannet", "sunrgbd", "video")
 # datasets.<ds>.source `none`: the user does not have this dataset; its stages, and those of every experiment
 # that needs it, write "not run" placeholders (bss.not_run) and tabulate marks their rows "not run".
 NOT_AVAILABLE = "none"

@@ -29,12 +29,12 @@ def prepare(dataset: str, params_path, out, figure=None, workers: int | None = N
     if cfg.source not in SOURCES:
         raise ConfigError(f"{params_path}: datasets.{dataset}.source {cfg.source!r} has no adapter here; "
                           f"available: {sorted(SOURCES)}")
-    classes, splits = SOURCES[cfg.source](dataset, cfg)
+    classes, splits, *found = SOURCES[cfg.source](dataset, cfg)  # video: a third, what it measured
     workers = workers or min(2, os.cpu_count() or 1)
     manifest = write_prepared(out, dataset=dataset, source=cfg.source, classes=classes, height=cfg.height,
                               width=cfg.width, splits=splits, workers=workers, progress=progress, storage=cfg.storage,
                               extra_manifest={"seed": int(cfg.seed), "options": dict(cfg.options or {}),
-                                              "root": cfg.root, "camera": camera_model(dataset, cfg)})
+                                              "root": cfg.root, "camera": camera_model(dataset, cfg), **dict(*found)})
     if figure:
         contact_sheet(out, figure)
     return manifest

@@ -1,7 +1,9 @@
-"""Registry of data sources: `SOURCES[name](ds_name, DatasetConfig) -> (classes, {split: SplitSource})`.
+"""Registry of data sources: `SOURCES[name](ds_name, DatasetConfig) -> (classes, {split: SplitSource})`, or with
+a third element, a dict that prepare adds to the manifest (`video`: what it measured of the frames).
 
 `synthetic` renders the stand-in world of the same name (bss.data.synthetic); the real adapters register
-themselves here under the names params.yaml uses (kitti_raw, cityscapes, scannet, sunrgbd).
+themselves here under the names params.yaml uses (kitti_raw, cityscapes, scannet, sunrgbd, and video for a
+camera's own video: bss.data.video).
 """
 from __future__ import annotations
 
@@ -9,7 +11,7 @@ import dataclasses
 import functools
 
 from bss.config import ConfigError
-from bss.data import cityscapes, kitti, scannet, sunrgbd, synthetic
+from bss.data import cityscapes, kitti, scannet, sunrgbd, synthetic, video
 from bss.data.classes import CLASSES
 from bss.data.snippets import SplitSource
 
@@ -89,4 +91,4 @@ def camera_model(ds: str, cfg) -> str | None:
 
 
 SOURCES = {"synthetic": synthetic_source, "kitti_raw": kitti.kitti_splits, "cityscapes": cityscapes.cityscapes_splits,
-           "scannet": scannet.scannet_splits, "sunrgbd": sunrgbd.sunrgbd_splits}
+           "scannet": scannet.scannet_splits, "sunrgbd": sunrgbd.sunrgbd_splits, "video": video.video_splits}

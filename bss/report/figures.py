@@ -225,11 +225,46 @@ SHEET_DPI = 110
 SHEET_PANEL_IN = 1.2  # height of one contact-sheet panel, inches
 
 
+def _sheet_palette(manifest: dict) -> np.ndarray:
+    """(C, 3) uint8 class colours of a prepared folder: its dataset's; for a dataset of another name (source
+    video), those of the dataset whose class list it has, else evenly spaced hues."""
+    if manifest["dataset"] in CLASSES:
+        return palette(manifest["dataset"])
+    for name, classes in CLASSES.items():
+        if tuple(manifest["classes"]) == classes:
+            return palette(name)
+    n = max(1, len(manifest["classes"]))
+    return (plt.get_cmap("hsv")(np.arange(n) / n)[:, :3] * 255).astype(np.uint8)
+
+
+def motion_histogram(ax, video: dict) -> None:
+    """A video dataset's snippet motions (its manifest's `video` entry, bss.data.video) on a log axis, with the
+    static threshold, their median and the k world's reference marked."""
+    hist = video["motion_histogram"]
+    ax.stairs(hist["counts"], hist["edges_px"], fill=True, color="0.65")
+    ax.set_xscale("log")
+    edges, filled = np.asarray(hist["edges_px"]), np.nonzero(hist["counts"])[0]
+    marks = [video["static_threshold_px"], video["reference_motion_px"]]
+    low = min(marks + ([edges[filled[0]]] if filled.size else []))
+    high = max(marks + ([edges[filled[-1] + 1]] if filled.size else []))
+    ax.set_xlim(max(edges[0], low / 3), min(edges[-1], high * 3))
+    for value, colour, style, label in ((video["static_threshold_px"], "tab:red", "--", "static threshold"),
+                                        (video["median_motion_px"], "tab:blue", "-", "median of the kept"),
+                                        (video["reference_motion_px"], "tab:green", ":", "k world at 10 Hz")):
+        ax.axvline(value, color=colour, linestyle=style, label=f"{label} {value:.2f} px")
+    ax.set_xlabel(f"motion between snippet frames, px at the prepared size (frame_step {video['frame_step']}; "
+                  f"{video['static']} static, {video['untracked']} untrackable dropped)", fontsize=7)
+    ax.set_ylabel("snippets", fontsize=7)
+    ax.tick_params(labelsize=6)
+    ax.legend(fontsize=6, frameon=False)
+
+
 def contact_sheet(data_dir: str | Path, png_path: str | Path, per_split: int = SHEET_ITEMS) -> None:
     """A prepared folder at a glance: RGB | inverse depth | labels of evenly spaced items of each split (every
-    frame of one item of a snippet split); a panel the split has no data for is black with a caption."""
+    frame of one item of a snippet split); a panel the split has no data for is black with a caption. A video
+    dataset gets a last row: its motion histogram (motion_histogram)."""
     manifest = read_manifest(data_dir)
-    classes, colours = manifest["classes"], palette(manifest["dataset"])
+    classes, colours, video = manifest["classes"], _sheet_palette(manifest), manifest.get("video")
     rows, seen = [], set()
     for split, info in manifest["splits"].items():
         data = PreparedSplit(data_dir, split)
@@ -242,7 +277,8 @@ def contact_sheet(data_dir: str | Path, png_path: str | Path, per_split: int = S
                     seen.update(int(v) for v in np.unique(labels) if v != VOID)
                 rows.append((f"{split}[{i}] t{t}", s.images[t], None if s.depth is None else s.depth[t], labels))
     h, w = rows[0][1].shape[:2]
-    fig, axes = plt.subplots(len(rows), 3, figsize=(3 * SHEET_PANEL_IN * w / max(h, 1), 1.25 * len(rows) + 1.2),
+    panels = len(rows) + bool(video)
+    fig, axes = plt.subplots(panels, 3, figsize=(3 * SHEET_PANEL_IN * w / max(h, 1), 1.25 * panels + 1.2),
                              squeeze=False)
     for r, (title, image, depth, labels) in enumerate(rows):
         axes[r, 0].imshow(image, interpolation="nearest")
@@ -261,6 +297,10 @@ def contact_sheet(data_dir: str | Path, png_path: str | Path, per_split: int = S
             if r == 0:
                 ax.set_title(("RGB", "inverse depth", "labels")[c], fontsize=8)
         axes[r, 0].set_ylabel(title, fontsize=6, rotation=0, ha="right", va="center")
+    if video:  # the three panels of the last row become one
+        for ax in axes[-1]:
+            ax.remove()
+        motion_histogram(fig.add_subplot(axes[0, 0].get_gridspec()[-1, :]), video)
     handles = [Patch(color=colours[k] / 255, label=classes[k]) for k in sorted(seen)]
     fig.legend(handles=handles, loc="lower center", ncol=6, fontsize=6, frameon=False)
     fig.tight_layout(rect=(0, 0.04 + 0.01 * len(handles) / 6, 1, 1))
