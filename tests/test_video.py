@@ -18,6 +18,7 @@ from bss.data.snippets import PreparedSplit, write_prepared
 from bss.data.sources import SOURCES
 from bss.data.video import decode, motion, timesplit
 from bss.data.video.calibration import Geometry, read_calibration
+from bss.report.figures import contact_sheet
 from stages.prepare import prepare
 from tests.conftest import write_params
 
@@ -297,6 +298,8 @@ def test_labels_and_depth_give_a_test_split(videos, tmp_path):
                                                             interpolation=cv2.INTER_AREA)).max() == 0
     for _, refs, _ in SOURCES["video"]("v", cfg)[1]["snippets"].items:  # no training frame within a step
         assert all(abs(f - t) > 1 for f in refs for t in (3, 12))
+    contact_sheet(tmp_path / "p", tmp_path / "sheet.png")  # the labels in Cityscapes' colours
+    assert cv2.imread(str(tmp_path / "sheet.png")) is not None
 
 
 def _params(tmp_path, options=None, root=None, splits=None):
