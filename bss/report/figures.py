@@ -50,6 +50,18 @@ def palette(dataset: str) -> np.ndarray:
     raise ValueError(f"no palette for dataset {dataset!r}: expected one of {sorted(CLASSES)}")
 
 
+def palette_of(classes) -> np.ndarray:
+    """(C, 3) uint8 colours of a class list: its paper dataset's palette when it is one of bss.data.classes' lists
+    (a dataset of any name prepared from Cityscapes, say), else one colour per class from matplotlib's tab20,
+    tab20b and tab20c in turn (a user's own classes); (0, 3) for no classes."""
+    classes = tuple(classes or ())
+    for dataset, names in CLASSES.items():
+        if classes == names:
+            return palette(dataset)
+    colours = np.concatenate([plt.get_cmap(name).colors for name in ("tab20", "tab20b", "tab20c")])
+    return (np.resize(colours, (len(classes), 3)) * 255).astype(np.uint8)
+
+
 def colorize(labels: np.ndarray, colours: np.ndarray) -> np.ndarray:
     """labels (H, W) in 0..C (C = other) or VOID -> (H, W, 3) uint8; void is black."""
     table = np.zeros((256, 3), np.uint8)
@@ -225,18 +237,6 @@ SHEET_DPI = 110
 SHEET_PANEL_IN = 1.2  # height of one contact-sheet panel, inches
 
 
-def _sheet_palette(manifest: dict) -> np.ndarray:
-    """(C, 3) uint8 class colours of a prepared folder: its dataset's; for a dataset of another name (source
-    video), those of the dataset whose class list it has, else evenly spaced hues."""
-    if manifest["dataset"] in CLASSES:
-        return palette(manifest["dataset"])
-    for name, classes in CLASSES.items():
-        if tuple(manifest["classes"]) == classes:
-            return palette(name)
-    n = max(1, len(manifest["classes"]))
-    return (plt.get_cmap("hsv")(np.arange(n) / n)[:, :3] * 255).astype(np.uint8)
-
-
 def motion_histogram(ax, video: dict) -> None:
     """A video dataset's snippet motions (its manifest's `video` entry, bss.data.video) on a log axis, with the
     static threshold, their median and the k world's reference marked."""
@@ -261,10 +261,9 @@ def motion_histogram(ax, video: dict) -> None:
 
 def contact_sheet(data_dir: str | Path, png_path: str | Path, per_split: int = SHEET_ITEMS) -> None:
     """A prepared folder at a glance: RGB | inverse depth | labels of evenly spaced items of each split (every
-    frame of one item of a snippet split); a panel the split has no data for is black with a caption. A video
-    dataset gets a last row: its motion histogram (motion_histogram)."""
+    frame of one item of a snippet split); a panel the split has no data for is black with a caption."""
     manifest = read_manifest(data_dir)
-    classes, colours, video = manifest["classes"], _sheet_palette(manifest), manifest.get("video")
+    classes, colours = manifest["classes"], palette_of(manifest["classes"])
     rows, seen = [], set()
     for split, info in manifest["splits"].items():
         data = PreparedSplit(data_dir, split)
@@ -277,6 +276,7 @@ def contact_sheet(data_dir: str | Path, png_path: str | Path, per_split: int = S
                     seen.update(int(v) for v in np.unique(labels) if v != VOID)
                 rows.append((f"{split}[{i}] t{t}", s.images[t], None if s.depth is None else s.depth[t], labels))
     h, w = rows[0][1].shape[:2]
+    video = manifest.get("video")  # a video dataset's last row: its motion histogram (motion_histogram)
     panels = len(rows) + bool(video)
     fig, axes = plt.subplots(panels, 3, figsize=(3 * SHEET_PANEL_IN * w / max(h, 1), 1.25 * panels + 1.2),
                              squeeze=False)
