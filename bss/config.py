@@ -32,7 +32,7 @@ from bss.errors import ConfigError
 from bss.params_yaml import read_yaml
 
 NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*")  # a dataset's or experiment's name, as it appears in stage names
-SOURCES = ("synthetic", "kitti_raw", "cityscapes", "scannet", "sunrgbd")
+SOURCES = ("synthetic", "kitti_raw", "cityscapes", "scannet", "sunrgbd", "video")
 # datasets.<ds>.source `none`: the user does not have this dataset; its stages, and those of every experiment
 # that needs it, write "not run" placeholders (bss.not_run) and tabulate marks their rows "not run".
 NOT_AVAILABLE = "none"
