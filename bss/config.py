@@ -167,6 +167,14 @@ def launcher(value) -> str | None:
                                                f"'torchrun --standalone --nproc_per_node=gpu'), got {value!r}")
 
 
+def paths(value) -> str | None:
+    """A path, or (a video's recordings) a non-empty list of paths."""
+    if isinstance(value, str) and value or isinstance(value, list) and value and all(
+            isinstance(v, str) and v for v in value):
+        return None
+    return f"expected a path or a list of paths, got {value!r}"
+
+
 def probability(value) -> str | None:
     return None if 0 <= value < 1 else f"must be in [0, 1), got {value!r}"
 
@@ -212,7 +220,8 @@ SELFSUP_TERMS = ("photometric", "ssim", "smoothness", "outlier")
 class DatasetConfig(_Node):
     source: str = param("synthetic, the real adapter that reads `root` (bss.data.sources), or none (not available: "
                         "its experiments are not run)", one_of(SOURCES + (NOT_AVAILABLE,)))
-    root: str | None = param("the real dataset's folder; null for synthetic")
+    root: Any = param("the real dataset's folder (video: a file, a frames folder or a list of them); null for synthetic",
+                      paths)
     height: int = param("image height the networks see", positive, multiple_of_32)
     width: int = param("image width the networks see", positive, multiple_of_32)
     seed: int = param("seed of the synthetic world (real sources do not use it)", at_least(0))

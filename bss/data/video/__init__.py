@@ -118,7 +118,7 @@ def video_splits(ds: str, cfg) -> tuple[tuple[str, ...], dict[str, SplitSource],
                              else ([], {}))
     report = {"candidates": 0, "static": 0, "untracked": 0, "near_heldout": 0, "near_test": 0,
               "short_recordings": counts.count(0)}
-    train, heldout, moving, all_motion = [], [], [], []
+    train, heldout, heldout_at, moving, all_motion = [], [], [], [], []
     for number, (rec, scan_, n) in enumerate(zip(recordings, scans, counts)):
         m = motion.snippet_motion(scan_["pairs"], step) if n else np.zeros(0)
         static, untracked = m < opts.static_threshold, np.isnan(m)
@@ -133,6 +133,7 @@ def video_splits(ds: str, cfg) -> tuple[tuple[str, ...], dict[str, SplitSource],
         report["near_test"] += int((ok & close & ~guard & ~held[number]).sum())
         train += _snippets(rec, scan_, step, keep)
         heldout += _snippets(rec, scan_, step, ok & held[number])
+        heldout_at += [(number, int(k)) for k in np.nonzero(ok & held[number])[0]]
         moving.append(m[ok])
         all_motion.append(m)
     moving, all_motion = np.concatenate(moving), np.concatenate(all_motion)
@@ -151,13 +152,15 @@ def video_splits(ds: str, cfg) -> tuple[tuple[str, ...], dict[str, SplitSource],
                                + ("lower options.chunk or add frames" if name != "test" else "check the labels"))
     suggestion = motion.suggested_step(step, median, cfg.width)
     _tell(ds, report, len(train), len(heldout), median, cfg.width, step, suggestion)
-    splits = {}
+    splits, chunks = {}, {}
     if "snippets" in cfg.splits:
         splits["snippets"] = SplitSource("snippets", limit(train, cfg.splits["snippets"], "snippets"),
                                          functools.partial(load_snippet, geometry=geo))
     if "heldout" in cfg.splits:
         splits["heldout"] = SplitSource("snippets", limit(heldout, cfg.splits["heldout"], "snippets"),
                                         functools.partial(load_snippet, geometry=geo))
+        # where the held-out path breaks (another recording, a dropped snippet): bss.evaluate.unlabelled's chunks
+        chunks = {"heldout_chunks": timesplit.runs(limit(heldout_at, cfg.splits["heldout"], "snippets"))}
     if "test" in cfg.splits:
         splits["test"] = SplitSource("frames", limit(tests, cfg.splits["test"], "frames"),
                                      functools.partial(load_test, geometry=geo, classes=len(classes),
@@ -171,7 +174,8 @@ def video_splits(ds: str, cfg) -> tuple[tuple[str, ...], dict[str, SplitSource],
                        "intrinsics": geo.intrinsics().tolist(), "static_threshold_px": opts.static_threshold,
                        "median_motion_px": median, "reference_motion_px": motion.REFERENCE_SHARE * cfg.width,
                        "suggested_frame_step": suggestion,
-                       "motion_histogram": {"edges_px": HISTOGRAM_EDGES.tolist(), "counts": counts_hist.tolist()}}}
+                       "motion_histogram": {"edges_px": HISTOGRAM_EDGES.tolist(), "counts": counts_hist.tolist()}},
+             **chunks}
     return classes, splits, extra
 
 

@@ -26,6 +26,8 @@ DEFAULTS = {
     "chunk": 100,  # snippets per contiguous chunk of the time split
     "static_threshold": STATIC_THRESHOLD,  # px at the prepared size: slower snippets are dropped
     "labels": None, "classes": None, "depth": None,  # the test split's files and its class list
+    # the paper dataset whose conventions it follows: depth protocol, the paper's resolution (bss.data.classes.family)
+    "like": class_lists.VIDEO_FAMILY_DEFAULT,
 }
 _INTRINSICS = ("fx", "fy", "cx", "cy")
 # class lists options.classes may name: bss.data.classes' tuples, and the datasets' names (cs, k, sn, sun)
@@ -100,6 +102,9 @@ def check(ds: str, cfg) -> tuple[VideoOptions, list[Recording]]:
         K = (float(fx), 0.0, float(cx), 0.0, float(fy), float(cy), 0.0, 0.0, 1.0)
     elif not isinstance(o["calibration"], str):
         raise ConfigError(f"{key}.calibration: expected a file path, got {o['calibration']!r}")
+    if o["like"] not in class_lists.CLASSES:
+        raise ConfigError(f"{key}.like: expected one of {sorted(class_lists.CLASSES)} (the paper dataset whose depth "
+                          f"protocol and resolution the video follows), got {o['like']!r}")
     if not isinstance(o["camera"], str):
         raise ConfigError(f"{key}.camera: expected a KITTI camera name such as '02' (quoted), got {o['camera']!r}")
     distortion = o["distortion"]

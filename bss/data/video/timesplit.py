@@ -44,3 +44,15 @@ def near_test_frames(n: int, step: int, positions: list[int]) -> np.ndarray:
     for q in positions:  # the snippet spans [k, k + 2 step]; it nears q when that meets [q - step, q + step]
         out[max(0, q - 3 * step):max(0, min(n, q + step + 1))] = True
     return out
+
+
+def runs(positions: list[tuple[int, int]]) -> list[int]:
+    """Lengths of the runs of consecutive snippets in `positions` [(recording, snippet index), ...] (in order): a
+    run breaks where the recording changes or a snippet between two was left out."""
+    lengths: list[int] = []
+    for i, (rec, k) in enumerate(positions):
+        if i and positions[i - 1] == (rec, k - 1):
+            lengths[-1] += 1
+        else:
+            lengths.append(1)
+    return lengths
