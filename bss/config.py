@@ -1,6 +1,6 @@
 """Typed parameters: params.yaml -> validated dataclasses, read by walking the dataclasses themselves.
 
-The dataclasses below are the whole schema. A field's type says what its key holds, its `param(...)` its
+The dataclasses below are the whole schema (how they are read: bss.schema). A field's type says what its key holds, its `param(...)` its
 one-line doc, its checks and (for the networks' options) its default, so adding a param is adding one field
 (and its documented line in params.yaml and profiles/, which tests/test_params_schema.py holds to the fields).
 Validation happens before any work starts: an unknown or missing key names itself and the valid keys, a bad
@@ -14,22 +14,17 @@ non-finite numbers and a key written twice in one mapping are errors.
 """
 from __future__ import annotations
 
-import atexit
 import dataclasses
-import functools
-import json
-import math
 import os
 import re
-import sys
-import typing
-from dataclasses import MISSING, Field, dataclass, field, fields
+from dataclasses import dataclass
 from pathlib import Path
-from types import NoneType
-from typing import Any, Callable, Iterator, Mapping
+from typing import Any
 
 from bss.errors import ConfigError
 from bss.params_yaml import read_yaml
+from bss.schema import (KeyedDict, Node, Parser, at_least, fraction, keyed, launcher, multiple_of_32, odd, one_of,
+                        overridden, param, param_fields, paths, positive, probability, record, start_recording)
 
 NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*")  # a dataset's or experiment's name, as it appears in stage names
 SOURCES = ("synthetic", "kitti_raw", "cityscapes", "scannet", "sunrgbd", "video")
@@ -45,156 +40,10 @@ BATCHNORM_MODES = ("frozen", "batch", "reestimate")  # the bootstrapped student'
 ADAPNET_VARIANTS = ("torchvision", "public")  # models.adapnet.variant (bss.nets.ADAPNET_CLASSES)
 
 
-# Which params a stage really reads, so a test can hold it to what dvc.yaml declares (DVC reruns a stage only
-# when a declared param changes). Off unless BSS_RECORD_PARAMS names a folder.
-_READ_KEYS: set[str] | None = None
-
-
-def _record(key: str) -> None:
-    if _READ_KEYS is not None:
-        _READ_KEYS.add(key)
-
-
-def _start_recording(folder: str) -> None:
-    global _READ_KEYS
-    if _READ_KEYS is not None:
-        return
-    _READ_KEYS = set()
-
-    def dump():
-        Path(folder).mkdir(parents=True, exist_ok=True)
-        out = Path(folder) / f"{os.getpid()}.json"
-        out.write_text(json.dumps({"argv": sys.argv, "keys": sorted(_READ_KEYS)}))
-
-    atexit.register(dump)
-
-
-class _Node:
-    """Base of the params dataclasses: reading a leaf field records its dotted key."""
-
-    _key = None  # dotted prefix once parsed from a params file; None for objects made at run time
-
-    def __getattribute__(self, name):
-        value = object.__getattribute__(self, name)
-        if _READ_KEYS is not None and name in type(self).__dataclass_fields__ and name != "path":
-            key = object.__getattribute__(self, "_key")
-            if key is not None and not isinstance(value, (_Node, _KeyedDict)):
-                _record(f"{key}{name}")
-        return value
-
-    def problems(self) -> Iterator[tuple[str, str]]:
-        """(key relative to this node, "" for the node itself; message) for each rule that spans fields."""
-        return iter(())
-
-
-class _KeyedDict(dict):
-    """A read-only-by-convention dict of params that records the keys read from it."""
-
-    def __init__(self, key: str, items: Mapping):
-        super().__init__(items)
-        self._key = key
-
-    def __getitem__(self, name):
-        value = super().__getitem__(name)
-        if not isinstance(value, (_Node, _KeyedDict)):
-            _record(f"{self._key}{name}")
-        return value
-
-    def get(self, name, default=None):
-        return self[name] if name in self else default
-
-    def items(self):
-        return [(name, self[name]) for name in self]
-
-    def values(self):
-        return [self[name] for name in self]
-
-
-def _keyed(node, key: str):
-    """Give a parsed params node its dotted key prefix (children first, so the whole tree is keyed)."""
-    if isinstance(node, _Node):
-        for f in fields(node):
-            child = object.__getattribute__(node, f.name)
-            if isinstance(child, dict):
-                child = _KeyedDict(f"{key}{f.name}.", {k: _keyed(v, f"{key}{f.name}.{k}.") for k, v in child.items()})
-                object.__setattr__(node, f.name, child)
-            else:
-                _keyed(child, f"{key}{f.name}.")
-        object.__setattr__(node, "_key", key)
-    return node
-
-
-# --- the schema's building blocks ------------------------------------------------------------------------------
-
-Check = Callable[[Any], "str | None"]  # a value -> what is wrong with it, or None
-
-
-def param(doc: str, *checks: Check, default: Any = MISSING, keys: tuple[str, tuple[str, ...]] | None = None,
-          nonempty: bool = False, overrides: type | None = None) -> Any:
-    """A params field. `doc`: one line, quoted when the key is missing. `checks` run in order on the value, on
-    each value of a dict field. `default` makes the key optional. Dict fields only: `keys` = (what a key is,
-    the valid keys); `nonempty` refuses an empty mapping (otherwise an empty `options:` reads as {});
-    `overrides`: a schema class whose fields the mapping may set, each key checked as that class checks it
-    (an experiment's `bootstrap:` holds some of BootstrapConfig's keys)."""
-    return field(default=default, metadata={"doc": doc, "checks": checks, "keys": keys, "nonempty": nonempty,
-                                            "overrides": overrides})
-
-
-def param_fields(cls: type) -> list[Field]:
-    """The params of a schema class: its `param(...)` fields (`Params.path` is where they came from, not one)."""
-    return [f for f in fields(cls) if "doc" in f.metadata]
-
-
-def positive(value) -> str | None:
-    return None if value > 0 else f"must be positive, got {value!r}"
-
-
-def at_least(minimum: float) -> Check:
-    return lambda value: None if value >= minimum else f"must be >= {minimum}, got {value!r}"
-
-
-def one_of(choices: tuple[str, ...]) -> Check:
-    return lambda value: None if value in choices else f"expected one of {list(choices)}, got {value!r}"
-
-
-LAUNCHERS = ("python", "python3", "torchrun")  # what a training stage's command may start with
-
-
-def launcher(value) -> str | None:
-    """A command that runs `-m stages.<stage> ...`: python, or torchrun with its options."""
-    program = value.split()[0].rsplit("/", 1)[-1] if value.strip() else ""
-    return None if program in LAUNCHERS else (f"expected a command starting with one of {list(LAUNCHERS)} (e.g. "
-                                               f"'torchrun --standalone --nproc_per_node=gpu'), got {value!r}")
-
-
-def paths(value) -> str | None:
-    """A path, or (a video's recordings) a non-empty list of paths."""
-    if isinstance(value, str) and value or isinstance(value, list) and value and all(
-            isinstance(v, str) and v for v in value):
-        return None
-    return f"expected a path or a list of paths, got {value!r}"
-
-
-def probability(value) -> str | None:
-    return None if 0 <= value < 1 else f"must be in [0, 1), got {value!r}"
-
-
-def fraction(value) -> str | None:
-    return None if 0 < value <= 1 else f"must be in (0, 1], got {value!r}"
-
-
-def multiple_of_32(value) -> str | None:
-    return None if value % 32 == 0 else f"must be a multiple of 32 (the networks downsample 32x), got {value}"
-
-
-def odd(value) -> str | None:
-    return None if value % 2 else f"must be odd (chained 3-frame windows), got {value}"
-
-
 # --- the schema ------------------------------------------------------------------------------------------------
 
 @dataclass(frozen=True, kw_only=True)
-class LossWeights(_Node):
+class LossWeights(Node):
     """Weights of the seven losses, in the paper's order (eqs. 2-8); 0 switches a loss off."""
 
     photometric: float = param("L_pho: outlier-weighted L1 between target and warped source", at_least(0.0))
@@ -217,10 +66,11 @@ SELFSUP_TERMS = ("photometric", "ssim", "smoothness", "outlier")
 
 
 @dataclass(frozen=True, kw_only=True)
-class DatasetConfig(_Node):
+class DatasetConfig(Node):
     source: str = param("synthetic, the real adapter that reads `root` (bss.data.sources), or none (not available: "
                         "its experiments are not run)", one_of(SOURCES + (NOT_AVAILABLE,)))
-    root: Any = param("the real dataset's folder (video: a file, a frames folder or a list of them); null for synthetic",
+    root: Any = param("the real dataset's folder (video: a file, a frames folder or a list of them); null for "
+                      "synthetic",
                       paths)
     height: int = param("image height the networks see", positive, multiple_of_32)
     width: int = param("image width the networks see", positive, multiple_of_32)
@@ -241,7 +91,7 @@ class DatasetConfig(_Node):
 # sets them all, so the defaults only matter to a network built in code without them.
 
 @dataclass(frozen=True, kw_only=True)
-class DispNetConfig(_Node):
+class DispNetConfig(Node):
     width: float = param("channel multiplier; 1.0 = SfMLearner's DispNet", positive, default=1.0)
     init: str | None = param("torchvision-format ResNet-50 to start the first conv from: a local state dict, "
                              "torchvision (its ImageNet weights, downloaded once), or null",
@@ -249,14 +99,14 @@ class DispNetConfig(_Node):
 
 
 @dataclass(frozen=True, kw_only=True)
-class PoseNetConfig(_Node):
+class PoseNetConfig(Node):
     width: float = param("channel multiplier; 1.0 = SfMLearner's pose net", positive, default=1.0)
     # SfMLearner's 0.01 keeps the raw outputs small at initialisation.
     output_scale: float = param("factor on the raw pose outputs", positive, default=0.01)
 
 
 @dataclass(frozen=True, kw_only=True)
-class AdapNetConfig(_Node):
+class AdapNetConfig(Node):
     width: float = param("channel multiplier; 1.0 = the published AdapNet++", positive, default=1.0)
     # public: DeepSceneSeg/AdapNet-pp's topology, onto which its TensorFlow checkpoints map; width 1.0 only.
     variant: str = param("torchvision or public: which AdapNet++ topology (bss.nets.adapnet, adapnet_public)",
@@ -272,14 +122,14 @@ NetConfig = DispNetConfig | PoseNetConfig | AdapNetConfig  # any one network's c
 
 
 @dataclass(frozen=True, kw_only=True)
-class ModelsConfig(_Node):
+class ModelsConfig(Node):
     dispnet: DispNetConfig = param("depth and outlier-mask network")
     posenet: PoseNetConfig = param("ego-motion network")
     adapnet: AdapNetConfig = param("segmentation network")
 
 
 @dataclass(frozen=True, kw_only=True)
-class ScheduleConfig(_Node):
+class ScheduleConfig(Node):
     """A training stage's schedule (stage 1's; stage 2's adds its own fields in BootstrapConfig)."""
 
     steps: int = param("optimiser steps", positive)
@@ -338,7 +188,7 @@ class BootstrapConfig(PoseScheduleConfig):
 
 
 @dataclass(frozen=True, kw_only=True)
-class ExperimentConfig(_Node):
+class ExperimentConfig(Node):
     supervised: str = param("dataset of the supervised stage (and of the teacher)")
     video: str = param("dataset of the unlabeled snippets (stage 2 and the self-supervised ablation)")
     test: str = param("dataset whose test split is evaluated")
@@ -353,7 +203,7 @@ class ExperimentConfig(_Node):
 
 
 @dataclass(frozen=True, kw_only=True)
-class DepthCaps(_Node):
+class DepthCaps(Node):
     min: float = param("nearest depth evaluated, in metres", positive)
     max: float = param("farthest depth evaluated, in metres", positive)
 
@@ -363,7 +213,7 @@ class DepthCaps(_Node):
 
 
 @dataclass(frozen=True, kw_only=True)
-class EvalConfig(_Node):
+class EvalConfig(Node):
     outdoor_depth: DepthCaps = param("depth caps outdoors (Eigen protocol)")
     indoor_depth: DepthCaps = param("depth caps indoors")
     ate_snippet: int = param("frames per ATE snippet", at_least(3), odd)
@@ -371,7 +221,7 @@ class EvalConfig(_Node):
 
 
 @dataclass(frozen=True, kw_only=True)
-class Params(_Node):
+class Params(Node):
     seed: int = param("global seed: initialisation, data order, augmentation", at_least(0))
     device: str = param("auto = CUDA when present, else CPU", one_of(DEVICES))
     precision: str = param("training's autocast: auto = bf16 on a CUDA device with native bf16, else fp32; "
@@ -409,9 +259,10 @@ class Params(_Node):
                                                         f"(defined: {sorted(self.datasets)})")
         for exp, cfg in self.experiments.items():
             if cfg.supervised in self.datasets and "train" not in self.datasets[cfg.supervised].splits:
+                held = sorted(self.datasets[cfg.supervised].splits)
                 yield (f"experiments.{exp}.supervised", f"names dataset {cfg.supervised!r}, which has no train split "
-                                                        f"(labeled frames) for stage 1: datasets.{cfg.supervised}.splits "
-                                                        f"holds {sorted(self.datasets[cfg.supervised].splits)}")
+                                                        f"(labeled frames) for stage 1: datasets.{cfg.supervised}."
+                                                        f"splits holds {held}")
         for ds in self.supervise.segmentation:
             if ds not in self.datasets:
                 yield (f"supervise.segmentation.{ds}", f"names dataset {ds!r}, which is not under datasets "
@@ -424,8 +275,8 @@ class Params(_Node):
         self-supervised-only ablation's photometric, ssim, smoothness and outlier.
         """
         overrides = self.experiment(exp).weights
-        if only is None and isinstance(overrides, _KeyedDict):
-            _record(overrides._key.removesuffix("."))  # all seven: the result depends on the whole mapping
+        if only is None and isinstance(overrides, KeyedDict):
+            record(overrides._key.removesuffix("."))  # all seven: the result depends on the whole mapping
         return LossWeights(**{
             name: (overrides[name] if name in overrides else getattr(self.weights, name))
             if only is None or name in only else 0.0
@@ -434,28 +285,16 @@ class Params(_Node):
 
     def resolved_bootstrap(self, exp: str) -> BootstrapConfig:
         """Stage 2's schedule for `exp`: `experiments.<exp>.bootstrap` on top of the top-level `bootstrap`."""
-        return _overridden(self.bootstrap, self.experiment(exp).bootstrap)
+        return overridden(self.bootstrap, self.experiment(exp).bootstrap)
 
     def resolved_selfsup(self, exp: str) -> PoseScheduleConfig:
         """The ablation's schedule for the experiment it mirrors: `experiments.<exp>.selfsup` on top of `selfsup`."""
-        return _overridden(self.selfsup, self.experiment(exp).selfsup)
+        return overridden(self.selfsup, self.experiment(exp).selfsup)
 
     def experiment(self, exp: str) -> ExperimentConfig:
         if exp not in self.experiments:
             raise ConfigError(f"{self.path}: unknown experiment {exp!r}; expected one of {sorted(self.experiments)}")
         return self.experiments[exp]
-
-
-def _overridden(base: _Node, overrides: Mapping[str, Any]) -> Any:
-    """`base` with the keys `overrides` sets replaced, a new object of base's class.
-
-    Reads (and so records, for the dvc.yaml test) the override mapping as a whole, since adding a key to it
-    changes the result, and each inherited key of `base` by name, since only those reach the result.
-    """
-    if isinstance(overrides, _KeyedDict):
-        _record(overrides._key.removesuffix("."))
-    return type(base)(**{f.name: overrides[f.name] if f.name in overrides else getattr(base, f.name)
-                         for f in param_fields(type(base))})
 
 
 # --- reading ---------------------------------------------------------------------------------------------------
@@ -471,109 +310,5 @@ def load_params(path: str | Path = "params.yaml") -> Params:
 def parse_params(raw: Any, origin: str = "params.yaml") -> Params:
     """Validate a params mapping (as read from YAML) into `Params`."""
     if os.environ.get("BSS_RECORD_PARAMS"):
-        _start_recording(os.environ["BSS_RECORD_PARAMS"])
-    return _keyed(dataclasses.replace(_Parser(origin).node(Params, raw, ""), path=origin), "")
-
-
-def as_mapping(node: _Node) -> dict[str, Any]:
-    """A parsed params node back as the plain mapping of params it holds (every key, defaulted ones included)."""
-    def plain(value):
-        if isinstance(value, _Node):
-            return {f.name: plain(getattr(value, f.name)) for f in param_fields(type(value))}
-        if isinstance(value, dict):
-            return {name: plain(item) for name, item in value.items()}
-        return value
-
-    return plain(node)
-
-
-@functools.cache
-def _types(cls: type) -> dict[str, Any]:
-    return typing.get_type_hints(cls)  # the annotations are strings (`from __future__ import annotations`)
-
-
-_EXPECTED = {int: "an integer", float: "a number", str: "a string", bool: "true or false"}
-
-
-class _Parser:
-    """Builds a schema class from a mapping, field by field, naming the first problem's dotted key."""
-
-    def __init__(self, origin: str):
-        self.origin = origin
-
-    def fail(self, key: str, message: str):
-        raise ConfigError(f"{self.origin}: {key}: {message}" if key else f"{self.origin}: {message}")
-
-    def node(self, cls: type, raw: Any, key: str) -> _Node:
-        params = param_fields(cls)
-        names = [f.name for f in params]
-        required = [f.name for f in params if f.default is MISSING]
-        if not isinstance(raw, Mapping):
-            self.fail(key, f"expected a mapping with keys {names}, got {raw!r}")
-        for name in raw:
-            if name not in names:
-                self.fail(_join(key, name), f"unknown key; valid keys are {names}")
-        for f in params:
-            if f.name in required and f.name not in raw:
-                self.fail(_join(key, f.name), f"missing key ({f.metadata['doc']}); "
-                                              f"{key or 'the top level'} needs {required}")
-        node = cls(**{f.name: self.value(_types(cls)[f.name], raw[f.name], _join(key, f.name), f)
-                      for f in params if f.name in raw})
-        for child, message in node.problems():
-            self.fail(_join(key, child), message)
-        return node
-
-    def value(self, kind: Any, raw: Any, key: str, f: Field) -> Any:
-        if isinstance(kind, type) and issubclass(kind, _Node):
-            return self.node(kind, raw, key)
-        if typing.get_origin(kind) is dict:
-            return self.mapping(typing.get_args(kind)[1], raw, key, f)
-        value = self.scalar(kind, raw, key)
-        if value is not None:
-            for check in f.metadata["checks"]:
-                problem = check(value)
-                if problem:
-                    self.fail(key, problem)
-        return value
-
-    def mapping(self, kind: Any, raw: Any, key: str, f: Field) -> dict[str, Any]:
-        if raw is None and not f.metadata["nonempty"]:
-            raw = {}
-        if not isinstance(raw, Mapping) or (f.metadata["nonempty"] and not raw):
-            self.fail(key, f"expected a {'non-empty ' if f.metadata['nonempty'] else ''}mapping "
-                           f"({f.metadata['doc']}), got {raw!r}")
-        if f.metadata["keys"]:
-            what, valid = f.metadata["keys"]
-            for name in raw:
-                if name not in valid:
-                    self.fail(_join(key, name), f"unknown {what}; valid {what}s are {list(valid)}")
-        if f.metadata["overrides"]:
-            schema = {g.name: g for g in param_fields(f.metadata["overrides"])}
-            for name in raw:
-                if name not in schema:
-                    self.fail(_join(key, name), f"unknown key; valid keys are {list(schema)}")
-            return {str(name): self.value(_types(f.metadata["overrides"])[name], item, _join(key, name), schema[name])
-                    for name, item in raw.items()}
-        return {str(name): self.value(kind, item, _join(key, name), f) for name, item in raw.items()}
-
-    def scalar(self, kind: Any, raw: Any, key: str) -> Any:
-        if kind is Any:
-            return raw
-        optional = typing.get_origin(kind) is not None  # `str | None`: null, or the other type
-        if optional:
-            if raw is None:
-                return None
-            (kind,) = [arg for arg in typing.get_args(kind) if arg is not NoneType]
-        accepted = (int, float) if kind is float else (kind,)
-        if isinstance(raw, bool) != (kind is bool) or not isinstance(raw, accepted):  # a bool is an int to Python
-            self.fail(key, f"expected {_EXPECTED[kind]}{' or null' if optional else ''}, got {raw!r}")
-        if kind is float:
-            if not math.isfinite(raw):
-                self.fail(key, f"expected a finite number, got {raw!r}")
-            return float(raw)
-        return raw
-
-
-def _join(key: str, name: Any) -> str:
-    """The dotted key of `name` under `key` ("" is the top level, or the node itself as a name)."""
-    return f"{key}.{name}" if key and name != "" else str(key or name)
+        start_recording(os.environ["BSS_RECORD_PARAMS"])
+    return keyed(dataclasses.replace(Parser(origin).node(Params, raw, ""), path=origin), "")

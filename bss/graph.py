@@ -26,9 +26,9 @@ from bss.params_yaml import read_yaml
 
 # The code each stage kind runs (its script, what it imports, the files it reads), one list per kind: a change in
 # any of them reruns the stages of that kind. tests/test_graph.py holds each list to the modules the script imports.
-# Every stage runs stages/__init__.py (the CPU pins, bss.launcher), stages/cli.py (errors, timings) and reads the params.
-_BASE = ["stages/__init__.py", "bss/cpu_pins.py", "bss/launcher.py", "stages/cli.py", "bss/errors.py", "bss/not_run.py",
-         "bss/report/timings.py", "bss/io.py", "bss/config.py", "bss/params_yaml.py"]
+# Every stage runs stages/__init__.py (the CPU pins, bss.launcher), stages/cli.py (errors, timings), reads params.
+_BASE = ["stages/__init__.py", "bss/cpu_pins.py", "bss/launcher.py", "stages/cli.py", "bss/cli.py", "bss/errors.py",
+         "bss/not_run.py", "bss/report/timings.py", "bss/io.py", "bss/config.py", "bss/schema.py", "bss/params_yaml.py"]
 _SNIPPETS = "bss/data/snippets"
 _NETS = ["bss/train", "bss/nets", "bss/losses.py", "bss/fused_losses.py", "bss/csrc", "bss/loss_equations.py",
          "bss/geometry.py", _SNIPPETS, "bss/data/classes.py", "bss/report/figures.py"]
@@ -54,7 +54,8 @@ OUTDOOR_WORLDS = ("cs", "k")  # bss.data.synthetic.OUTDOOR, named here so that t
 IMPORTED = "models/imported"  # models/imported/<ds>/: a segmentation checkpoint given to stage 1
 RUN_SETTINGS = ["seed", "device", "precision", "reproducible"]
 KIND_COMMENTS = {
-    "drives": "The road world against KITTI's real test drives it follows: motion, Table IV's trivial rows, a warp check",
+    "drives": "The road world against KITTI's real test drives it follows: motion, Table IV's trivial rows, a warp "
+              "check",
     "cameras": "Each world through a perfect camera and through its own: brightness constancy and SSIM on true warps",
     "selfsup": "Table III ablation: depth + ego-motion from scratch with the photometric, SSIM, smoothness and outlier "
                "losses only, on the data and with the schedule and weights of the bootstrapped run it is compared with",
@@ -160,7 +161,8 @@ def stages(params: Params, raw: dict, root: Path) -> dict[str, dict[str, Any]]:
             RUN_SETTINGS + ["models.dispnet", "models.adapnet", "supervise"])
     for ds in supervised:
         out[f"freeze_{ds}"] = {
-            "cmd": f"python -m stages.freeze --dataset {ds} --checkpoint models/supervise_{ds} --out models/freeze_{ds}",
+            "cmd": f"python -m stages.freeze --dataset {ds} --checkpoint models/supervise_{ds} "
+                   f"--out models/freeze_{ds}",
             "deps": CODE["freeze"] + [f"models/supervise_{ds}"], "outs": [f"models/freeze_{ds}"]}
     boot_keys, self_keys = _keys(raw, "bootstrap", BootstrapConfig), _keys(raw, "selfsup", PoseScheduleConfig)
     weight_keys = _keys(raw, "weights", LossWeights)

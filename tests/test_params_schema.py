@@ -9,7 +9,8 @@ import pytest
 import yaml
 
 from bss import nets
-from bss.config import ModelsConfig, Params, as_mapping, load_params, param_fields, read_yaml
+from bss.config import ModelsConfig, Params, load_params, param_fields, read_yaml
+from bss.schema import as_mapping
 
 ROOT = Path(__file__).resolve().parents[1]
 PROFILES = ["params.yaml", *sorted(f"profiles/{p.name}" for p in (ROOT / "profiles").glob("*.yaml"))]

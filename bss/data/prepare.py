@@ -30,7 +30,8 @@ def prepare(dataset: str, params_path, out, figure=None, workers: int | None = N
     manifest = write_prepared(out, dataset=dataset, source=cfg.source, classes=classes, height=cfg.height,
                               width=cfg.width, splits=splits, workers=workers, progress=progress, storage=cfg.storage,
                               extra_manifest={"seed": int(cfg.seed), "options": dict(cfg.options or {}),
-                                              "root": cfg.root, "camera": camera_model(dataset, cfg), **dict(*measured)})
+                                              "root": cfg.root, "camera": camera_model(dataset, cfg),
+                                              **dict(*measured)})
     if figure:
         contact_sheet(out, figure)
     return manifest

@@ -3,16 +3,12 @@ it writes); a user-caused error is one line `predict: <message>` and exit status
 from __future__ import annotations
 
 import argparse
-import os
-import sys
 from pathlib import Path
 
-from tqdm import tqdm
-
 import bss.predict as predict_module
+from bss import cli
 from bss.config import ConfigError
 from bss.predict.outputs import DEPTH_FORMATS
-from stages.cli import TRACEBACK_ENV, USER_ERRORS
 
 
 def parse(argv: list[str] | None = None) -> argparse.Namespace:
@@ -44,18 +40,8 @@ def main(argv: list[str] | None = None) -> None:
 
 
 def run(argv: list[str] | None = None) -> int:
-    """main(argv); a user-caused error (stages.cli.USER_ERRORS) printed as one line, exit status 1."""
-    try:
-        main(argv)
-    except USER_ERRORS as exc:
-        if os.environ.get(TRACEBACK_ENV, "") not in ("", "0"):
-            raise
-        message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-        for bar in list(getattr(tqdm, "_instances", ())):  # end a progress bar's line: the error gets its own
-            bar.close()
-        print(f"predict: {message}", file=sys.stderr)
-        return 1
-    return 0
+    """main(argv); a user-caused error (bss.cli.USER_ERRORS) printed as one line, exit status 1."""
+    return 0 if cli.call(lambda: main(argv), "predict")[0] else 1
 
 
 if __name__ == "__main__":

@@ -27,13 +27,14 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from bss.config import TRAIN_SEGMENTATION, NetConfig, ScheduleConfig, as_mapping
+from bss.config import TRAIN_SEGMENTATION, NetConfig, ScheduleConfig
 from bss.data.classes import CLASSES, VOID
 from bss.data.snippets import MANIFEST, PreparedSplit, SnippetDataset, read_manifest
 from bss.nets import CheckpointError, build_model, load_model, save_model
 from bss.nets.adapnet import LOSS_WEIGHTS
 from bss.nets.adapnet_public import resize_bilinear_tf1
 from bss.nets.dispnet import MAX_DEPTH
+from bss.schema import as_mapping
 from bss.train.loop import (TrainResult, claim_state, close_runtime, config_fingerprint, file_record, file_sha256,
                             finish_state, init_runtime, release_state, run_record, state_dir_for, train, write_json)
 from bss.train.runtime import in_fp32
