@@ -1,9 +1,12 @@
 """A user's own video, end to end as the README's "Your own video" says: an mp4 written with OpenCV from the
-rendered k world (with its intrinsics) is added to the tiny profile as a dataset and an experiment, with no code
-edited; `python -m bss.graph` and `dvc repro eval_<exp>` prepare, adapt and evaluate it without labels, and
-`python -m bss.predict` writes the adapted networks' images and mp4 for the video."""
+rendered k world (with its intrinsics) is added as a dataset and an experiment to the tiny project that
+tests/test_pipeline_dvc.py ran (a copy of it, its DVC cache included), with no code edited; `python -m bss.graph`
+and `dvc repro eval_<exp>` prepare, adapt and evaluate it without labels, reusing the tiny run's stage 1, and
+`python -m bss.predict` writes the adapted networks' images and mp4 for the video.
+
+The tests are collected by tests/test_pipeline_dvc.py (`from tests.pipeline_own_video import *`), whose tiny run
+they extend; pytest-xdist's --dist loadfile then keeps them in the process that holds it."""
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -14,12 +17,11 @@ import numpy as np
 import pytest
 import yaml
 
-from bench.paper_dryrun import copy_project
 from bss.data import synthetic
 
-ROOT = Path(__file__).resolve().parents[1]
-BIN = Path(sys.executable).parent
-pytestmark = pytest.mark.skipif(shutil.which("dvc", path=str(BIN)) is None, reason="dvc not installed")
+__all__ = ["adapted", "test_dvc_repro_of_the_new_experiment_runs_its_stages_and_nothing_else",
+           "test_the_evaluation_without_labels_reports_reprojection_changes_and_figures",
+           "test_predict_writes_the_adapted_networks_images_and_mp4"]
 FRAMES, FIRST = 40, 100  # drive 09 from frame 100, where the car drives at ~1 m a frame
 SOURCE_H, SOURCE_W = 64, 192  # the video's own size: prepare halves it to the tiny profile's 32x96
 
@@ -42,11 +44,12 @@ def _run(args, cwd, env):
 
 
 @pytest.fixture(scope="module")
-def adapted(tmp_path_factory):
-    work = copy_project(tmp_path_factory.mktemp("video") / "bss")
+def adapted(project, tmp_path_factory):
+    work = tmp_path_factory.mktemp("video") / "bss"
+    shutil.copytree(project["dir"], work, symlinks=True)
     (work / "data" / "raw").mkdir(parents=True)
     K = _write_video(work / "data" / "raw" / "road.mp4")
-    params = yaml.safe_load((ROOT / "profiles" / "tiny.yaml").read_text())
+    params = yaml.safe_load((work / "params.yaml").read_text())
     params["datasets"]["road"] = {
         "source": "video", "root": "data/raw/road.mp4", "height": 32, "width": 96, "seed": 0,
         "splits": {"snippets": 100, "heldout": 100}, "storage": "raw",
@@ -55,18 +58,18 @@ def adapted(tmp_path_factory):
     params["experiments"]["cs2road"] = {"supervised": "cs", "video": "road", "test": "road", "weights": {},
                                         "bootstrap": {}, "selfsup": {}}
     (work / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
-    env = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ['PATH']}", "DVC_NO_ANALYTICS": "1",
-           "GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@t", "GIT_COMMITTER_NAME": "t", "GIT_COMMITTER_EMAIL": "t@t"}
+    env = {key: value for key, value in project["env"].items() if key != "BSS_RECORD_PARAMS"}
     _run([sys.executable, "-m", "bss.graph"], work, env)
-    for args in (["git", "init", "-q"], ["git", "add", "-A"], ["git", "commit", "-qm", "my video"]):
+    for args in (["git", "add", "-A"], ["git", "commit", "-qm", "my video"]):
         _run(args, work, env)
     output = _run(["dvc", "repro", "eval_cs2road"], work, env)
     return {"dir": work, "env": env, "repro": output}
 
 
 def test_dvc_repro_of_the_new_experiment_runs_its_stages_and_nothing_else(adapted):
+    """Stage 1 is the tiny run's supervise_cs, unchanged: only the video's own stages run."""
     ran = {line.split("'")[1] for line in adapted["repro"].splitlines() if line.startswith("Running stage '")}
-    assert ran == {"prepare_cs", "supervise_cs", "freeze_cs", "prepare_road", "bootstrap_cs2road", "eval_cs2road"}
+    assert ran == {"prepare_road", "bootstrap_cs2road", "eval_cs2road"}
     manifest = json.loads((adapted["dir"] / "data" / "prepared" / "road" / "manifest.json").read_text())
     assert manifest["source"] == "video" and manifest["resolution"] == [32, 96]
     assert {"snippets", "heldout"} <= set(manifest["splits"])

@@ -182,3 +182,6 @@ def test_top_level_schedule_change_reruns_the_experiments_that_inherit_it(projec
     assert set(status) == {"bootstrap_sn2sn", "bootstrap_sun2sn", "bootstrap_cs2cs"}
     status = _status_after(project, lambda p: p["bootstrap"].update(steps=3))
     assert set(status) == {"bootstrap_sn2sn", "bootstrap_sun2sn", "bootstrap_cs2cs", "bootstrap_cs2k"}
+
+
+from tests.pipeline_own_video import *  # noqa: E402,F401,F403  the user's own video, on this module's tiny run
