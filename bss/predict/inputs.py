@@ -10,9 +10,9 @@ import cv2
 import numpy as np
 
 from bss.data.realio import DatasetError, read_rgb
+# the same files as a `source: video` dataset reads, in the same order (digits compared as numbers)
+from bss.data.video.decode import FRAME_SUFFIXES as IMAGE_SUFFIXES, VIDEO_SUFFIXES, recording
 
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
-VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov")  # what OpenCV's FFmpeg backend decodes (others may work too)
 DEFAULT_FPS = 30.0  # a video whose container records no frame rate is written back at this one
 FRAME_DIGITS = 6  # a video's frame stems: 000000, 000001, ...
 
@@ -53,12 +53,11 @@ def open_source(path: str | Path) -> Source:
     path = Path(path)
     kinds = f"an image ({', '.join(IMAGE_SUFFIXES)}), a folder of them or a video ({', '.join(VIDEO_SUFFIXES)})"
     if path.is_dir():
-        images = sorted((p for p in path.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES),
-                        key=lambda p: p.name)
-        if not images:
+        if not any(p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES for p in path.iterdir()):
             raise DatasetError(f"{path}: the folder holds no images ({', '.join(IMAGE_SUFFIXES)}); "
                                f"{sum(1 for _ in path.iterdir())} other entries")
-        return Source(path, "folder", tuple(images), len(images), 0.0)
+        images = tuple(path / name for name in recording(path, "INPUT").frames)
+        return Source(path, "folder", images, len(images), 0.0)
     if not path.is_file():
         raise DatasetError(f"{path}: no such file or folder (expected {kinds})")
     suffix = path.suffix.lower()
