@@ -19,8 +19,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from bss.config import (NOT_AVAILABLE, SELFSUP_TERMS, ConfigError, Params, load_params, param_fields,
-                        BootstrapConfig, PoseScheduleConfig, LossWeights)
+from bss.config import (SELFSUP_TERMS, BootstrapConfig, ConfigError, LossWeights, Params, PoseScheduleConfig,
+                        load_params, param_fields)
 from bss.io import write_text_atomic
 from bss.params_yaml import read_yaml
 
