@@ -9,8 +9,11 @@ one warning line says so), or when BSS_FUSED_LOSSES=0.
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
+import shutil
+import sys
 import warnings
 from pathlib import Path
 from typing import Callable
@@ -32,15 +35,17 @@ def _extension():
     name made of the digest of the source, the flags and the torch it compiles against, from a copy of the
     source there: a project in another folder (a clone, `dvc exp run --temp`, the end-to-end test) finds the
     same build instead of rebuilding it (torch rebuilds when a source's path or its own include paths change,
-    so alternating between two folders or two virtual environments rebuilt it every time).
+    so alternating between two folders or two virtual environments rebuilt it every time). The build runs the
+    environment's own ninja (:func:`_ninja_folder`), whichever a caller's PATH finds first.
     """
     if "module" not in _state:
         try:
             from torch.utils.cpp_extension import get_default_build_root, load
 
             code = SOURCE.read_bytes()
+            ninja = _ninja_folder()
             # the torch it compiles against is part of the build: each virtual environment keeps its own
-            key = code + " ".join([*_CFLAGS, torch.__version__, str(Path(torch.__file__).parent)]).encode()
+            key = code + " ".join([*_CFLAGS, torch.__version__, str(Path(torch.__file__).parent), ninja]).encode()
             name = f"bss_pixel_losses_{hashlib.sha256(key).hexdigest()[:16]}"
             build = Path(os.environ.get("TORCH_EXTENSIONS_DIR") or get_default_build_root()) / name  # as torch
             build.mkdir(parents=True, exist_ok=True)
@@ -49,13 +54,40 @@ def _extension():
                 partial = source.with_name(f"{source.name}.{os.getpid()}.partial")
                 partial.write_bytes(code)
                 os.replace(partial, source)
-            _state["module"] = load(name=name, sources=[str(source)], extra_cflags=_CFLAGS,
-                                    extra_ldflags=["-fopenmp"], build_directory=str(build), verbose=False)
+            with _first_on_path(ninja):
+                _state["module"] = load(name=name, sources=[str(source)], extra_cflags=_CFLAGS,
+                                        extra_ldflags=["-fopenmp"], build_directory=str(build), verbose=False)
         except Exception as error:  # no compiler, no ninja, a read-only cache: the torch path still trains
             _state["module"] = None
             warnings.warn(f"bss: the fused loss kernel {SOURCE.name} could not be built ({type(error).__name__}: "
                           f"{str(error).splitlines()[0] if str(error) else ''}); using the torch path", stacklevel=3)
     return _state["module"]
+
+
+def _ninja_folder() -> str:
+    """The folder of the ninja that builds the kernel: the one installed beside this interpreter (requirements.txt
+    pins it), else the first on PATH. Ninja versions hash a build's commands differently (1.11 and 1.13 do), so
+    processes started with and without the environment's bin/ on PATH rebuilt the same build in turn."""
+    beside = Path(sys.executable).parent
+    if (beside / "ninja").is_file():
+        return str(beside)
+    found = shutil.which("ninja")
+    return str(Path(found).parent) if found else ""
+
+
+@contextlib.contextmanager
+def _first_on_path(folder: str):
+    """PATH with `folder` first while the block runs (torch's loader calls `ninja` by name)."""
+    saved = os.environ.get("PATH")
+    if folder:
+        os.environ["PATH"] = os.pathsep.join([folder, saved] if saved else [folder])
+    try:
+        yield
+    finally:
+        if saved is None:
+            os.environ.pop("PATH", None)
+        else:
+            os.environ["PATH"] = saved
 
 
 def enabled(device: torch.device) -> bool:

@@ -148,3 +148,31 @@ def test_the_kernels_reject_inputs_of_other_shapes():
     probs, coords, sweight, sinv = semantic_inputs()
     with pytest.raises(RuntimeError, match=r"coords: expected \(B\*Q, S, H, W, 2\)"):
         kernel_semantic(probs, coords[:, :1], sweight, sinv)
+
+
+def test_processes_with_either_ninja_first_on_path_share_one_build(tmp_path):
+    """A process whose PATH finds another ninja first (the system's, where the environment's bin/ is not on PATH)
+    loads the build the environment's ninja made instead of rebuilding it: ninja's log gains no line."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    load = "import torch, bss.fused_losses as f; f._extension(); print(f._state['module'].__file__)"
+    env_bin = str(Path(sys.executable).parent)
+    other = tmp_path / "bin"  # a ninja of its own first on PATH, whatever this machine has
+    other.mkdir()
+    (other / "ninja").write_text("#!/bin/sh\necho 'the wrong ninja ran' >&2\nexit 1\n")
+    (other / "ninja").chmod(0o755)
+    paths = {"env first": os.pathsep.join([env_bin, os.environ["PATH"]]),
+             "another ninja first": os.pathsep.join([str(other), os.environ["PATH"]])}
+    def load_in_process(path: str) -> Path:
+        done = subprocess.run([sys.executable, "-c", load], env={**os.environ, "PATH": path}, capture_output=True,
+                              text=True, cwd=Path(fused.__file__).parents[1], timeout=300)
+        assert done.returncode == 0 and "could not be built" not in done.stderr, (path, done.stderr[-1000:])
+        return Path(done.stdout.strip())
+
+    first = load_in_process(paths["env first"])  # builds if this machine has no build yet
+    log = (first.parent / ".ninja_log").read_text()
+    assert load_in_process(paths["another ninja first"]) == first
+    assert (first.parent / ".ninja_log").read_text() == log
