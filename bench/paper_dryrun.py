@@ -41,7 +41,7 @@ REPORT_MD, REPORT_CSV, GPU_JSON = ROOT / "reports" / "scale.md", ROOT / "reports
 STEPS = 2
 SCHEDULE_OVERRIDES = {"steps": STEPS, "checkpoint_every": 1, "log_every": 1}
 POSE_WARMUP_STEPS = 1
-SPLIT_CAPS = {"cs": {"train": 2, "snippets": 4, "test": 1},
+SPLIT_CAPS = {"cs": {"train": 2, "snippets": 4, "test": 1}, "cs416": {"train": 2},
               "k": {"snippets": 4, "test": 2, "test_depth": 3, "odom_09": 11, "odom_10": 11},
               "sn": {"train": 3, "snippets": 2, "test": 3},
               "sun": {"train": 2, "test": 2}}
@@ -70,17 +70,22 @@ def dryrun_params(paper: dict, raw: dict[str, Path], caps: dict = SPLIT_CAPS) ->
     (resolutions, widths, batch sizes, weights) is the paper's."""
     params = copy.deepcopy(paper)
     params["launch"] = "python"
+    for cfg in params["datasets"].values():  # by source: cs and cs416 both read the Cityscapes fixture
+        source = cfg["source"]
+        if source == "cityscapes":
+            cfg["root"] = str(raw["cityscapes"])
+        elif source == "kitti_raw":
+            cfg["root"] = str(raw["kitti_raw"])
+            cfg["options"].update(odometry_root=str(raw["kitti_odometry"]), semantics_root=str(raw["kitti_semantics"]),
+                                  eigen_test_files=str(raw["eigen_test_files"]))  # the Eigen frames written: a cap
+        elif "scannet" in raw and source == "scannet":
+            cfg["root"] = str(raw["scannet"] / "scannet_frames_25k")
+            cfg["options"]["sequences_root"] = str(raw["scannet"] / "scans")
+        elif "sunrgbd" in raw and source == "sunrgbd":
+            cfg["root"] = str(raw["sunrgbd"])
+        elif source in ("scannet", "sunrgbd"):  # a user with KITTI and Cityscapes only: the indoor experiments
+            cfg["source"] = "none"               # are not run (bss.not_run)
     ds = params["datasets"]
-    ds["cs"]["root"] = str(raw["cityscapes"])
-    ds["k"]["root"] = str(raw["kitti_raw"])
-    ds["k"]["options"].update(odometry_root=str(raw["kitti_odometry"]), semantics_root=str(raw["kitti_semantics"]),
-                              eigen_test_files=str(raw["eigen_test_files"]))  # the Eigen frames written: a split cap
-    if "scannet" in raw:
-        ds["sn"]["root"] = str(raw["scannet"] / "scannet_frames_25k")
-        ds["sn"]["options"]["sequences_root"] = str(raw["scannet"] / "scans")
-        ds["sun"]["root"] = str(raw["sunrgbd"])
-    else:  # a user with KITTI and Cityscapes only: the indoor experiments are not run (bss.not_run)
-        ds["sn"]["source"] = ds["sun"]["source"] = "none"
     for name, cap in caps.items():
         ds[name]["splits"] = {split: min(ds[name]["splits"][split], n) for split, n in cap.items()}
     for schedule in ("supervise", "bootstrap", "selfsup"):
@@ -90,20 +95,25 @@ def dryrun_params(paper: dict, raw: dict[str, Path], caps: dict = SPLIT_CAPS) ->
 
 
 def import_releases(project: Path, params: dict, releases: Path) -> None:
-    """For each dataset present whose `supervise.segmentation` names a checkpoint, a public AdapNet++ release zip in
-    TF's format (tests/fixtures_paper.py: the public variable names and shapes, values of the right scale) imported
-    by bss.nets.import_adapnet to that path in `project`, as a user does with the real releases."""
+    """For each dataset present whose `supervise.segmentation` names a checkpoint, the public AdapNet++ release of its
+    classes (bss.data.classes.SOURCE_FAMILY: cs and cs416 take the Cityscapes one) as a zip in TF's format
+    (tests/fixtures_paper.py: the public variable names and shapes, values of the right scale), imported by
+    bss.nets.import_adapnet to that path in `project`, as a user does with the real releases."""
+    from bss.data.classes import SOURCE_FAMILY
     from bss.nets.import_adapnet import import_adapnet
 
+    zips = {}
     for dataset, checkpoint in params["supervise"]["segmentation"].items():
-        if checkpoint == "train" or params["datasets"][dataset]["source"] == "none":
+        source = params["datasets"][dataset]["source"]
+        if checkpoint == "train" or source == "none":
             continue
-        target = project / checkpoint
-        zip_path = fixtures_paper.write_adapnet_release(releases / dataset, dataset)
-        print(import_adapnet(zip_path, dataset, target.parent), flush=True)
+        family, target = SOURCE_FAMILY[source], project / checkpoint
+        if family not in zips:
+            zips[family] = fixtures_paper.write_adapnet_release(releases / family, family)
+        print(import_adapnet(zips[family], family, target.parent), flush=True)
         if target.name != "seg.pt":
             (target.parent / "seg.pt").rename(target)
-        shutil.rmtree(releases / dataset)
+    shutil.rmtree(releases, ignore_errors=True)
 
 
 def set_schedule(params: dict, schedule: str, **values) -> None:

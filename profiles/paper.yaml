@@ -23,6 +23,16 @@ datasets:
       keep_top: 0.75     # rows kept from the top: the bottom quarter shows the car hood (as vid2depth)
       snippet_targets: every_frame   # vid2depth's snippets: every frame of each 30-frame clip is a target
       snippet_skip: 2    # frames 2 apart (vid2depth: Cityscapes' 17 Hz brought near KITTI's 10 Hz)
+  cs416:               # Cityscapes again at KITTI's 416x128: cs2k's stage 1, at Table III's resolution
+    source: cityscapes
+    root: data/raw/cityscapes
+    height: 128
+    width: 416
+    seed: 15
+    splits: {train: 2975}   # the labelled frames only: cs2k's video and test are KITTI's
+    storage: jpeg
+    options:
+      keep_top: 0.75
   k:
     source: kitti_raw
     root: data/raw/kitti_raw
@@ -81,7 +91,9 @@ supervise:              # depth (the paper's own addition to vid2depth, its sche
   log_every: 50
   workers: 8
   # segmentation: the public AdapNet++ checkpoints (paper §IV), imported with python -m bss.nets.import_adapnet
-  segmentation: {cs: models/imported/cs/seg.pt, sn: models/imported/sn/seg.pt, sun: models/imported/sun/seg.pt}
+  # (cs416: the Cityscapes release again, imported into models/imported/cs416)
+  segmentation: {cs: models/imported/cs/seg.pt, cs416: models/imported/cs416/seg.pt, sn: models/imported/sn/seg.pt,
+                 sun: models/imported/sun/seg.pt}
 
 bootstrap:
   steps: 200000         # vid2depth's train_steps (SfMLearner's max_steps)
@@ -124,7 +136,7 @@ experiments:
   sun2sn: {supervised: sun, video: sn, test: sn, weights: {smoothness: 0.01, outlier: 0.07, depth_prior: 0.03},
            bootstrap: {batchnorm: batch}, selfsup: {}, ablation: false}
   cs2cs: {supervised: cs, video: cs, test: cs, weights: {smoothness: 0.07}, bootstrap: {}, selfsup: {}, ablation: false}
-  cs2k: {supervised: cs, video: k, test: k, weights: {smoothness: 0.01, outlier: 0.07, depth_prior: 0.03},
+  cs2k: {supervised: cs416, video: k, test: k, weights: {smoothness: 0.01, outlier: 0.07, depth_prior: 0.03},
          bootstrap: {pose_warmup_steps: 0}, selfsup: {}, ablation: true}
 
 evaluate:

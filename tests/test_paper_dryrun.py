@@ -1,8 +1,8 @@
 """The paper's configuration end to end: `dvc repro` of the whole graph on full-size fixtures of KITTI and Cityscapes
-only, in the real layouts (tests/fixtures_paper.py), with profiles/paper.yaml: Cityscapes at 768x384 and KITTI at
-416x128, full-width networks, stage 1 given the public AdapNet++ checkpoint (a release zip in TF's format, imported),
-one step per training stage at batch 1 (the reduced version of `make paper-dryrun`, which keeps the paper's batch
-sizes). ScanNet and SUN RGB-D are absent (source none), so Tables II-IV hold cs2cs and cs2k and the indoor rows say
+only, in the real layouts (tests/fixtures_paper.py), with profiles/paper.yaml: Cityscapes at 768x384 (cs) and at
+416x128 (cs416, cs2k's stage 1), KITTI at 416x128, full-width networks, stage 1 given the public AdapNet++
+checkpoint (a release zip in TF's format, imported), one step per training stage at batch 1 (the reduced version
+of `make paper-dryrun`, which keeps the paper's batch sizes). ScanNet and SUN RGB-D are absent (source none), so Tables II-IV hold cs2cs and cs2k and the indoor rows say
 "not run". Then the scale report's figures computed from that run."""
 import json
 import shutil
@@ -59,9 +59,17 @@ def test_cs2k_runs_at_the_papers_resolution_and_widths(run):
     cs, k = PreparedSplit(run / "data/prepared/cs", "snippets"), PreparedSplit(run / "data/prepared/k", "snippets")
     assert cs[0].images.shape == (3, 384, 768, 3) and k[0].images.shape == (3, 128, 416, 3)
     assert len(cs) == 2 and len(k) == 4  # one target per 5-frame clip at skip 2; frames 1, 2 of both cameras
+    # cs2k's stage 1 learns from Cityscapes at KITTI's 416x128 (Table III), cs2cs's at 768x384: two datasets
+    labelled = {name: PreparedSplit(run / "data/prepared" / name, "train")[0].images.shape for name in ("cs", "cs416")}
+    assert labelled == {"cs": (1, 384, 768, 3), "cs416": (1, 128, 416, 3)}
+    init = json.loads((run / "models/bootstrap_cs2k/config.json").read_text())["init"]
+    assert init["depth"]["path"] == "models/supervise_cs416/depth.pt"
+    assert json.loads((run / "models/bootstrap_cs2cs/config.json").read_text())["init"]["depth"]["path"] == \
+        "models/supervise_cs/depth.pt"
     rows = {r["stage"]: r for r in paper_dryrun.stage_rows(run)}
-    trained = {"supervise_cs", "bootstrap_cs2cs", "bootstrap_cs2k", "selfsup_k"}
-    assert trained | {"prepare_cs", "prepare_k", "freeze_cs", "eval_cs2cs", "eval_cs2k", "tabulate"} <= set(rows)
+    trained = {"supervise_cs", "supervise_cs416", "bootstrap_cs2cs", "bootstrap_cs2k", "selfsup_k"}
+    assert trained | {"prepare_cs", "prepare_cs416", "prepare_k", "freeze_cs", "freeze_cs416", "eval_cs2cs",
+                      "eval_cs2k", "tabulate"} <= set(rows)
     assert all(float(rows[s]["peak_rss_mib"]) > 300 for s in trained)
     assert rows["supervise_cs"]["train_steps"] == "1" and (run / "reports/metrics/cs2k.json").is_file()
 
@@ -70,6 +78,10 @@ def test_stage_one_is_given_the_imported_public_checkpoint_and_trains_depth_alon
     given = run / "models/imported/cs/seg.pt"
     config = json.loads((run / "models/supervise_cs/config.json").read_text())
     assert config["segmentation"]["sha256"] == file_sha256(given)
+    # cs416 is given the same release, imported into its own tracked folder
+    assert file_sha256(run / "models/imported/cs416/seg.pt") == file_sha256(given)
+    assert json.loads((run / "models/supervise_cs416/config.json").read_text())["segmentation"]["sha256"] == \
+        file_sha256(given)
     assert config["segmentation"]["extra"]["source"] == "adapnet++_cityscapes_rgb.zip"
     imported, _ = load_model(given, "adapnet")
     supervised, meta = load_model(run / "models/supervise_cs/seg.pt", "adapnet")

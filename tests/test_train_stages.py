@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 import torch
+import yaml
 from torch import nn
 
 from bss.config import load_params
@@ -530,6 +531,14 @@ def test_a_given_checkpoint_outside_the_tracked_folder_or_missing_is_one_error(c
     params = write_params(tmp_path / "outside.yaml", {"supervise.segmentation": {"cs": str(outside)}})
     with pytest.raises(ValueError, match=r"supervise\.segmentation\.cs: .* lies outside .*imported/cs/, the folder"):
         stage("supervise")(args + ["--params", str(params)])
+    # a dataset of another name: the import command it suggests names the classes (cs), not the dataset
+    tiny = yaml.safe_load((ROOT / "profiles" / "tiny.yaml").read_text())
+    params = write_params(tmp_path / "city.yaml", {"datasets.city": tiny["datasets"]["cs"],
+                                                   "supervise.segmentation": {"city": str(outside)}})
+    city = [*args[2:4], "--dataset", "city", *args[4:]]
+    with pytest.raises(ValueError, match=r"supervise\.segmentation\.city: .* lies outside .*\(python -m "
+                                         r"bss\.nets\.import_adapnet <release zip> --dataset cs --out .*imported/cs\)"):
+        stage("supervise")(city + ["--params", str(params)])
     params = write_params(tmp_path / "missing.yaml", {"supervise.segmentation": {"cs": str(imported / "seg.pt")}})
     with pytest.raises(ValueError, match=r"seg\.pt: no such checkpoint file"):
         stage("supervise")(args + ["--params", str(params)])
