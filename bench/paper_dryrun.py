@@ -72,19 +72,17 @@ def dryrun_params(paper: dict, raw: dict[str, Path], caps: dict = SPLIT_CAPS) ->
     params["launch"] = "python"
     for cfg in params["datasets"].values():  # by source: cs and cs416 both read the Cityscapes fixture
         source = cfg["source"]
-        if source == "cityscapes":
-            cfg["root"] = str(raw["cityscapes"])
+        if source in ("scannet", "sunrgbd") and source not in raw:  # a user with KITTI and Cityscapes only: the
+            cfg["source"] = "none"                                    # indoor experiments are not run (bss.not_run)
+        elif source in ("cityscapes", "sunrgbd"):
+            cfg["root"] = str(raw[source])
         elif source == "kitti_raw":
             cfg["root"] = str(raw["kitti_raw"])
             cfg["options"].update(odometry_root=str(raw["kitti_odometry"]), semantics_root=str(raw["kitti_semantics"]),
                                   eigen_test_files=str(raw["eigen_test_files"]))  # the Eigen frames written: a cap
-        elif "scannet" in raw and source == "scannet":
+        elif source == "scannet":
             cfg["root"] = str(raw["scannet"] / "scannet_frames_25k")
             cfg["options"]["sequences_root"] = str(raw["scannet"] / "scans")
-        elif "sunrgbd" in raw and source == "sunrgbd":
-            cfg["root"] = str(raw["sunrgbd"])
-        elif source in ("scannet", "sunrgbd"):  # a user with KITTI and Cityscapes only: the indoor experiments
-            cfg["source"] = "none"               # are not run (bss.not_run)
     ds = params["datasets"]
     for name, cap in caps.items():
         ds[name]["splits"] = {split: min(ds[name]["splits"][split], n) for split, n in cap.items()}
